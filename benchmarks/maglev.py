@@ -91,8 +91,11 @@ def make_problem(system, beta: float):
 
 
 def make_search(method: str, instance: int, memory: float):
+    """The search called ``method``; ``gd-local:0.05`` gives gd-local a memory of 0.05 s."""
     from fmu_falsifier.sampled import DiscreteStructure, FamilyDescent, FamilyRandom
 
+    method, _, arg = method.partition(":")
+    memory = float(arg) if arg else memory
     draw = DRAWS[instance]
     if method == "random":
         return FamilyRandom(draw=draw)
@@ -138,44 +141,69 @@ def _system():
 
 
 def one_run(job: tuple[str, float, int, int, int, float]) -> dict:
-    """One falsification run; returns a JSON-able record."""
+    """One falsification run, confirmed as the product confirms; returns a JSON-able record.
+
+    The search stops at the first candidate whose negative RK4 robustness a re-simulation with
+    CVode at rtol 1e-12 confirms (``falsify(confirm=True)``); unconfirmed negatives do not stop
+    it. ``first_negative`` is the simulation at which RK4 alone first said "violated" (what a
+    tool without confirmation would report). A confirmed counterexample is also re-simulated
+    with CVode at rtol 1e-10 and with RK4 at 1 ms steps (``robust``: violated under all three
+    accurate solvers), because the closed loop is sensitive at the 1e-12 level.
+    """
     from fmu_falsifier.budget import Budget
-    from fmu_falsifier.problem import TIGHT
+    from fmu_falsifier.problem import SimulationOptions
     from fmu_falsifier.search.base import falsify
 
     method, beta, instance, seed, budget, memory = job
     problem = make_problem(_system(), beta)
     t0 = time.perf_counter()
     search = make_search(method, instance, memory)
-    res = falsify(problem, search=search, budget=Budget(max_simulations=budget), seed=seed, confirm=False)
-    rec = {"method": method, "beta": beta, "instance": instance, "seed": seed, "falsified": res.falsified,
+    res = falsify(problem, search=search, budget=Budget(max_simulations=budget), seed=seed, confirm=True)
+    negatives = [h.index for h in res.history if h.value < 0]
+    rec = {"method": method, "beta": beta, "instance": instance, "seed": seed, "budget": budget,
+           "falsified": res.falsified,
            "simulations": res.simulations, "linearizations": res.linearizations,
+           "confirmations": len(res.unconfirmed) + int(res.falsified),
+           "first_negative": negatives[0] if negatives else None,
            "failed": res.failed_simulations, "seconds": time.perf_counter() - t0,
            "best": None if res.best is None else float(res.best.value)}
     if res.falsified:
         cand = res.best.candidate
-        same = problem.evaluate(cand)
-        tight = problem.evaluate(cand, options=TIGHT)
-        rec.update(same_settings=float(same.value), tight=None if tight.failed else float(tight.value),
-                   confirmed_same=bool(same.value < 0),
-                   confirmed_tight=bool(not tight.failed and tight.value < 0),
-                   values=np.ravel(cand.params).round(6).tolist() if cand.params is not None else None)
+        others = {"cvode_1e-10": SimulationOptions(solver="cvode", rtol=1e-10, atol=1e-12),
+                  "rk4_1ms": SimulationOptions(solver="rk4", substeps=10)}
+        again = {k: problem.evaluate(cand, options=o) for k, o in others.items()}
+        rec.update(tight=float(res.confirmed_robustness),
+                   **{k: None if e.failed else float(e.value) for k, e in again.items()},
+                   robust=all(not e.failed and e.value < 0 for e in again.values()),
+                   values=np.ravel(cand.params).round(6).tolist() if cand.params is not None else None,
+                   starts=_piece_starts(cand.w))
     return rec
+
+
+def _piece_starts(w: np.ndarray) -> list[float]:
+    """The grid times (s) at which a piecewise-constant input starts a new piece."""
+    change = np.concatenate([[True], np.any(w[:, 1:] != w[:, :-1], axis=0)])
+    return (np.flatnonzero(change) * DT).round(2).tolist()
 
 
 def summarize(records: list[dict]) -> list[dict]:
     rows = []
+    def order(m: str):
+        base, _, arg = m.partition(":")
+        return METHODS.index(base), arg
+
     keys = sorted({(r["beta"], r["instance"], r["method"]) for r in records},
-                  key=lambda k: (k[0], k[1], METHODS.index(k[2])))
+                  key=lambda k: (k[0], k[1], order(k[2])))
     for beta, inst, method in keys:
         rs = [r for r in records if (r["beta"], r["instance"], r["method"]) == (beta, inst, method)]
         hit = [r for r in rs if r["falsified"]]
+        neg = [r["first_negative"] for r in rs if r.get("first_negative") is not None]
         rows.append({
             "beta": beta, "instance": inst, "method": method, "runs": len(rs), "falsified": len(hit),
             "median_sims": statistics.median(r["simulations"] for r in hit) if hit else None,
-            "median_sims_all": statistics.median(r["simulations"] for r in rs),
-            "confirmed_same": sum(r.get("confirmed_same", False) for r in hit),
-            "confirmed_tight": sum(r.get("confirmed_tight", False) for r in hit),
+            "rk4_negative": len(neg), "median_first_negative": statistics.median(neg) if neg else None,
+            "robust": sum(bool(r.get("robust")) for r in hit),
+            "confirmations": sum(r.get("confirmations", 0) for r in rs),
             "median_best": statistics.median(r["best"] for r in rs if r["best"] is not None),
             "linearizations": sum(r["linearizations"] for r in rs),
             "seconds_per_run": statistics.mean(r["seconds"] for r in rs),
@@ -184,15 +212,23 @@ def summarize(records: list[dict]) -> list[dict]:
 
 
 def table(rows: list[dict], budget: int) -> str:
-    head = ("| beta | instance | method | falsified | median sims (falsified runs) | confirmed: same "
-            "settings / tight | median best robustness | linearizations (all runs) | s / run |")
-    lines = [head, "|" + "---|" * 9]
+    head = ("| beta | instance | method | falsified (confirmed at rtol 1e-12) | median simulations | "
+            "also violated at CVode 1e-10 and RK4 1 ms | RK4 said violated | median simulations to that | "
+            "tight re-simulations (all runs) | median best robustness | linearizations (all runs) | s / run |")
+    lines = [head, "|" + "---|" * 12]
+
+    def med(v):
+        return "–" if v is None else f"{v:g}"
+
     for r in rows:
-        med = "–" if r["median_sims"] is None else f"{r['median_sims']:g}"
         lines.append(f"| {r['beta']} | {r['instance']} | {r['method']} | {r['falsified']}/{r['runs']} | "
-                     f"{med} | {r['confirmed_same']} / {r['confirmed_tight']} | {r['median_best']:+.4f} | "
+                     f"{med(r['median_sims'])} | {r['robust']}/{r['falsified']} | {r['rk4_negative']}/{r['runs']} | "
+                     f"{med(r['median_first_negative'])} | {r['confirmations']} | {r['median_best']:+.4f} | "
                      f"{r['linearizations']} | {r['seconds_per_run']:.1f} |")
-    lines.append(f"\nBudget {budget} simulations per run; a run that does not falsify spends all of it.")
+    lines.append(f"\nBudget {budget} simulations (RK4, 0.01 s) per run; a run that does not falsify spends all "
+                 "of it. Simulation counts are the search's RK4 runs; the tight re-simulations (CVode, rtol "
+                 "1e-12) that confirm or reject a negative are counted separately, as are the linearizing "
+                 "re-runs of accepted gradient points.")
     return "\n".join(lines)
 
 
@@ -255,6 +291,42 @@ def agreement(count: int, seed: int = 0) -> str:
     return "\n".join(lines)
 
 
+def descent_study(count: int, beta: float = 0.03, iterations: int = 10, memory: float = 0.2,
+                  methods: tuple[str, ...] = ("gd", "gd-local", "gd-frozen", "gd-randdir")) -> str:
+    """From the same random members, one descent of each gradient variant: does its direction help?"""
+    import dataclasses
+
+    from fmu_falsifier.budget import Budget
+    from fmu_falsifier.errors import BudgetExhausted, Falsified
+    from fmu_falsifier.search.base import SearchContext
+
+    problem = make_problem(_system(), beta)
+    lines = [f"beta {beta}, at most {iterations} steps per descent:", "",
+             "| instance | method | descents | improved | median improvement of rho | median accepted steps "
+             "|",
+             "|---|---|---|---|---|---|"]
+    for inst in INSTANCES:
+        rng = np.random.default_rng(100 + inst)
+        members = [DRAWS[inst](rng, problem) for _ in range(count)]
+        for method in methods:
+            search = dataclasses.replace(make_search(method, inst, memory), max_iterations=iterations)
+            gains, accepted = [], []
+            for j, (family, values) in enumerate(members):
+                ctx = SearchContext(problem, Budget(max_simulations=iterations + 1), seed=j, confirm=False)
+                try:
+                    search.descend_family(ctx, family, values)
+                except (Falsified, BudgetExhausted):
+                    pass
+                start = ctx.history[0].value
+                gains.append(start - ctx.best.value)
+                hist = ctx.history
+                accepted.append(sum(1 for a, b in zip(hist, hist[1:], strict=False) if b.best < a.best))
+            gains = np.array(gains)
+            lines.append(f"| {inst} | {method} | {count} | {int((gains > 0).sum())} | "
+                         f"{np.median(gains):.4f} | {np.median(accepted):g} |")
+    return "\n".join(lines)
+
+
 def gradcheck_figures() -> str:
     """Cost per gradient and the gradient-check figures (the ones quoted in the results document)."""
     from fmu_falsifier.gradcheck import _fixed_cost
@@ -283,10 +355,16 @@ def gradcheck_figures() -> str:
     t0 = time.perf_counter()
     g = sampled_gradient(tr, rob)
     t_sweep = time.perf_counter() - t0
+    k = rob.critical_index
+    for label, lo in (("window [0, t*]", 0), ("window [t* - 0.2 s, t*]", k - 20)):
+        t0 = time.perf_counter()
+        part = simulate_sampled(system, {"Ref": w[: k + 1]}, t[: k + 1], structure=DiscreteStructure(**READS),
+                                window=(lo, k))
+        costs[f"declared reads, {label}"] = (time.perf_counter() - t0, part.info["sampled"].fmi_calls)
     out.append(f"40 s trajectory (4000 grid steps, Ref alternating 1 / 2.5 every 5 s): plain RK4 simulation "
                f"{t_plain:.2f} s; with stage Jacobians {t_stages:.2f} s; with the sampled probes "
                + "; ".join(f"{k}: {v[0]:.2f} s, {v[1]} FMI calls" for k, v in costs.items())
-               + f"; backward sweep {t_sweep * 1e3:.0f} ms.")
+               + f"; backward sweep {t_sweep * 1e3:.0f} ms (t* = {t[k]:.2f} s).")
     # short horizon: every component near t*
     th = grid(4.0, DT)
     from fmu_falsifier.problem import Problem, Requirement
@@ -300,7 +378,6 @@ def gradcheck_figures() -> str:
         out.append(f"4 s, always[2,4] (abs(Pos - Ref) < 0.5), step {step:g} x range: cosine {c.cosine:.6f}, "
                    f"max rel. error {c.max_relative_error:.2e}, {c.n_components} components")
     # 40 s ARCH requirement, components within 0.3 s before t*
-    k = rob.critical_index
     window = np.arange(max(0, k - 30), k + 1)
     idx = window[np.argsort(np.abs(g.dw[0, window]))[::-1][:15]]
     for h in (2e-7, 2e-9):
@@ -340,7 +417,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--summarize", type=Path, help="print (and --doc) the table of a --json file; no runs")
     ap.add_argument("--agreement", type=int, metavar="N",
                     help="simulate N random members per instance with RK4 and tight CVode, print and exit")
+    ap.add_argument("--descents", type=int, metavar="N",
+                    help="N single descents per instance and gradient variant from the same members; exit")
+    ap.add_argument("--descent-methods", default="gd,gd-local,gd-frozen,gd-randdir",
+                    help="--descents: the gradient variants compared (gd-local:SECONDS sets the memory)")
     args = ap.parse_args(argv)
+    if args.descents:
+        print(descent_study(args.descents, memory=args.memory,
+                            methods=tuple(m for m in args.descent_methods.split(",") if m)))
+        return 0
     if args.agreement:
         print(agreement(args.agreement))
         return 0
@@ -365,23 +450,34 @@ def main(argv: list[str] | None = None) -> int:
     jobs = [(m, float(b), int(i), seed, args.budget, args.memory)
             for b in args.betas.split(",") for i in args.instances.split(",") for m in methods
             for seed in range(args.runs)]
+    cmd = "python benchmarks/maglev.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    records, spent = [], 0.0
+    if args.json and args.json.exists():  # resume: keep what an earlier (interrupted) run recorded
+        saved = json.loads(args.json.read_text())
+        records, spent = saved["records"], float(saved.get("seconds", 0.0))
+        done = {(r["method"], r["beta"], r["instance"], r["seed"], r.get("budget", args.budget)) for r in records}
+        jobs = [j for j in jobs if j[:5] not in done]
+        print(f"resuming {args.json}: {len(records)} runs recorded, {len(jobs)} to go", file=sys.stderr)
     t0 = time.perf_counter()
-    records = []
+
+    def save() -> None:  # after every run, so that an interruption loses nothing
+        if args.json:
+            tmp = args.json.with_suffix(".tmp")
+            tmp.write_text(json.dumps({"args": {k: str(v) for k, v in vars(args).items()}, "command": cmd,
+                                       "seconds": spent + time.perf_counter() - t0, "records": records},
+                                      indent=1))
+            tmp.replace(args.json)
+
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
         for n, rec in enumerate(pool.map(one_run, jobs, chunksize=1), 1):
             records.append(rec)
+            save()
             if n % 10 == 0 or n == len(jobs):
                 print(f"[{n}/{len(jobs)}] {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
-    rows = summarize(records)
-    text = table(rows, args.budget)
+    text = table(summarize(records), args.budget)
     print(text)
-    cmd = "python benchmarks/maglev.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    if args.json:
-        args.json.write_text(json.dumps({"args": {k: str(v) for k, v in vars(args).items()}, "command": cmd,
-                                         "seconds": time.perf_counter() - t0, "records": records,
-                                         "rows": rows}, indent=1))
     if args.doc:
-        write_doc(args.doc, text, cmd, time.perf_counter() - t0)
+        write_doc(args.doc, text, cmd, spent + time.perf_counter() - t0)
     return 0
 
 

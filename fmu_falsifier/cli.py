@@ -15,6 +15,7 @@ import math
 import os
 import sys
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from contextlib import AbstractContextManager, nullcontext
 from pathlib import Path
@@ -439,7 +440,10 @@ def _run_one(spec: Spec, requirement: str, args: argparse.Namespace, out: str | 
                                                "wall_seconds")}
     doc.update(requirement=requirement, spec=str(spec.path), method=result.method, seed=seed,
                stop_reason=result.stop_reason, confirmed_robustness=result.confirmed_robustness,
-               counterexample=None, margin=None if margin is None else margin.summary())
+               counterexample=None, margin=None if margin is None else margin.summary(),
+               unconfirmed=[{"index": e.index, "value": float(e.value),
+                             "confirmed_value": None if e.confirmed_value is None else float(e.confirmed_value)}
+                            for e in result.unconfirmed])
     if out is not None:
         art = write_artifacts(out, spec, requirement, problem, result)
         doc["counterexample"] = str(art.counterexample) if art.counterexample else None
@@ -464,6 +468,10 @@ def _margin(spec: Spec, problem):
     return None
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    sys.stderr.write(f"{PROG}: warning: {message}\n")
+
+
 def _stderr_note(text: str) -> None:
     sys.stderr.write(f"{PROG}: note: {text}\n")
 
@@ -485,6 +493,11 @@ def _verdict_line(doc: dict[str, Any]) -> str:
         parts.append(f"counterexample={cex}")
     if not doc["falsified"]:
         parts.append(f"stop={doc.get('stop_reason', '')!r}")
+        rejected = doc.get("unconfirmed") or []
+        if rejected:  # negative with the search's solver, not when re-simulated at tight tolerance
+            tight = [e["confirmed_value"] for e in rejected if e.get("confirmed_value") is not None]
+            parts.append(f"unconfirmed={len(rejected)} (negative with the search's solver only"
+                         + (f"; best at tight tolerance {min(tight):.6g}" if tight else "") + ")")
     m = doc.get("margin")
     if m:
         parts.append(f"worst_case_margin={m['estimate']:.6g} (vertex simulated: {m['vertex_robustness']:.6g}"
@@ -848,6 +861,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``fmu-falsify``; returns the exit status."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    if not args.debug:  # library warnings as one line each, like the notes
+        warnings.showwarning = _show_warning
     try:
         with _GuardStdout():
             return int(args.func(args))

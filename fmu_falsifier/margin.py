@@ -23,11 +23,13 @@ from __future__ import annotations
 
 import dataclasses
 import time
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
 from .adjoint import _rk4_step_jacobians
+from .errors import FalsifierError
 from .problem import Candidate, Evaluation, Problem
 from .stl import robustness
 from .stl.ast import Const, Formula, Iff, Implies, Not, Predicate, Signal
@@ -131,7 +133,25 @@ def worst_case_margin(problem: Problem, *, around: Candidate | None = None, para
     ``parameterization`` (a bound :class:`~fmu_falsifier.parameterization.Parameterization`)
     restricts the inputs to the sampler's family; without it, every input sample on the grid is
     free (the most general input the problem admits). Costs two simulations.
+
+    Refused (:class:`~fmu_falsifier.errors.FalsifierError`) for an FMU whose discrete states the
+    sampled gradient can differentiate (a sampled controller, :mod:`fmu_falsifier.sampled`): the
+    linearization holds them frozen, so the controller would look open-loop and the estimate would
+    be meaningless. Discrete states it cannot probe are held frozen, with a warning.
     """
+    from .sampled import discrete_states, sampled_unavailable
+
+    names, _ = discrete_states(problem.system)
+    if names:
+        fmu = getattr(problem.system, "name", "the FMU")
+        why = sampled_unavailable(problem)
+        if why is None:
+            raise FalsifierError(f"{fmu} has discrete states ({', '.join(names)}) updated by a sampled "
+                                 "controller; the linearized margin holds them frozen and would not describe "
+                                 "the closed loop")
+        warnings.warn(f"{fmu} has discrete states ({', '.join(names)}) that the harness cannot probe ({why}); "
+                      "the margin holds them frozen between their events (exact when they do not depend on "
+                      "the inputs or states)", stacklevel=2)
     t0 = time.perf_counter()
     cand = around or problem.nominal()
     tr = problem.simulate(cand, linearize="stages")

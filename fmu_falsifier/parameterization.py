@@ -333,6 +333,17 @@ def as_scheme(par: Scheme | ControlPoints | Parameterization | Mapping[str, Any]
     raise ParameterizationError(f"cannot use {par!r} as an input parameterization")
 
 
+def constrains(par: Scheme | ControlPoints | Parameterization | Mapping[str, Any] | None) -> bool:
+    """True when ``par`` is an input *class*, not only a search basis: some input keeps its
+    control-point times at least ``min_step`` apart (e.g. ARCH-COMP's "steps at least 3 s
+    apart"). Then every search, the local one too, stays inside it."""
+    if par is None:
+        return False
+    scheme = as_scheme(par)
+    shapes = scheme.shapes if isinstance(scheme, Parameterization) else (scheme.default, *scheme.inputs.values())
+    return any(s.min_step and s.varying_times for s in shapes)
+
+
 def bind(par: Scheme | Parameterization, problem: Problem) -> Parameterization:
     """The bound parameterization of ``problem``."""
     if isinstance(par, Parameterization):

@@ -84,6 +84,36 @@ def discrete_states(system) -> tuple[tuple[str, ...], tuple[int, ...]]:
     return tuple(v.name for v in zs), tuple(v.value_reference for v in zs)
 
 
+def sampled_unavailable(problem: Problem) -> str | None:
+    """Why the sampled gradient cannot be had on ``problem`` (``None``: it can).
+
+    It needs fixed-step RK4, an in-process model-exchange instance with FMU state, and discrete
+    states that can be set in event mode. The last is not FMI 2.0 and is only known by trying:
+    one probed simulation over the first grid interval, whose verdict is kept on the system.
+    """
+    system = problem.system
+    if problem.options.solver != "rk4":
+        return f"the search simulates with {problem.options.solver!r}, not RK4"
+    if not hasattr(system, "_instance") or getattr(system, "interface", "me") != "me":
+        return "the FMU is not an in-process model-exchange instance (isolated or co-simulation)"
+    if not system.capabilities.fmu_state:
+        return "the FMU cannot get and set its state"
+    cached = getattr(system, "_sampled_unavailable", ...)
+    if cached is not ...:
+        return cached
+    cand = problem.nominal()
+    inputs = dict(zip(problem.inputs.names, cand.w[:, :2], strict=True))
+    try:
+        simulate_sampled(system, inputs, problem.times[:2], start=problem.start_values(cand))
+        why = None
+    except FmuError as exc:
+        refused = exc.function == "fmi2SetReal"
+        why = ("its discrete states cannot be set in event mode, which the sampled gradient needs (an "
+               "extension of FMI 2.0)") if refused else f"probing its discrete states failed: {exc}"
+    system._sampled_unavailable = why
+    return why
+
+
 @dataclass
 class SampledLinearization:
     """Everything the sampled adjoint needs, recorded along one simulation.
@@ -643,6 +673,48 @@ def check_gradient(problem, candidate, *, cost: str = "robustness", samples: int
     return GradientCheck(cos, rel, len(a), a, f, "sampled", cost)
 
 
+def linearized_gradient(ctx: SearchContext, ev: Evaluation, *, mode: str = "sampled", cost: str = "robustness",
+                        memory: float | None = None, structure: DiscreteStructure | None = None,
+                        initial: bool = True) -> Gradient:
+    """The gradient at an evaluated (plainly simulated) candidate, by one more run with the probes.
+
+    A search that simulates its candidates plainly and differentiates only the accepted ones
+    calls this: the re-run (counted as a linearization, not a simulation) is checked to repeat the
+    evaluated trajectory bit for bit. ``mode="sampled"`` simulates only up to t* and probes only
+    where the sweep goes (back to t* - ``memory``, or to t_0); ``"discrete"`` records the stage
+    Jacobians (frozen z). ``initial``: also differentiate with respect to the searched start values.
+    """
+    problem = ctx.problem
+    ctx.check()
+    if isinstance(structure, Mapping):  # from a spec: {derivatives = [...], update = [...], outputs = [...]}
+        structure = DiscreteStructure(**{k: tuple(v) for k, v in structure.items()})
+    inits = problem.initial.names if initial else ()
+    if mode == "sampled":
+        ks = int(ev.robustness.critical_index)
+        times = problem.times[: max(ks, 1) + 1]
+        lo = 0 if memory is None else int(np.searchsorted(times, times[ks] - memory - 1e-12))
+        if inits:
+            lo = 0  # the start values act through the whole sweep
+        inputs = dict(zip(problem.inputs.names, ev.candidate.w[:, : len(times)], strict=True))
+        tr = simulate_sampled(problem.system, inputs, times, start=problem.start_values(ev.candidate),
+                              substeps=problem.options.substeps, initial_states=inits, structure=structure,
+                              window=(lo, ks))
+    else:
+        tr = problem.simulate(ev.candidate, linearize="stages")
+    ctx.counters.linearizations += 1
+    if not np.array_equal(tr.outputs, ev.trace.outputs[:, : tr.outputs.shape[1]]):
+        raise FmuError("the linearizing re-simulation differs from the evaluated one "
+                       "(the FMU is not deterministic)", fmu=getattr(problem.system, "name", None))
+    if mode == "sampled":
+        g = sampled_gradient(tr, ev.robustness, cost=cost, initial_states=inits, memory=None if inits else memory,
+                             scaled=True)
+        dw = np.zeros_like(ev.candidate.w)
+        dw[:, : g.dw.shape[1]] = g.dw
+        dx0 = g.dx0 if inits else np.zeros(0)
+        return Gradient(g.cost, dx0, dw, g.mode, g.cost_kind, g.critical_index)
+    return adjoint_gradient(tr, ev.robustness, mode=mode, cost=cost, initial_states=inits)
+
+
 # ------------------------------------------------------------------------------------------------
 # local search inside a piecewise-constant input family
 # ------------------------------------------------------------------------------------------------
@@ -698,8 +770,6 @@ class FamilyDescent(GradientDescent):
     """
 
     draw: Draw | None = None
-    memory: float | None = None
-    structure: DiscreteStructure | None = None
     mode: str = "sampled"
     h0: float = 0.25
     max_iterations: int = 20
@@ -715,28 +785,8 @@ class FamilyDescent(GradientDescent):
             self.descend_family(ctx, family, values)
 
     def _linearized_gradient(self, ctx: SearchContext, ev: Evaluation) -> Gradient:
-        problem = ctx.problem
-        ctx.check()
-        if self.mode == "sampled":   # only up to t*, probed only where the sweep goes
-            ks = int(ev.robustness.critical_index)
-            times = problem.times[: max(ks, 1) + 1]
-            lo = 0 if self.memory is None else int(np.searchsorted(times, times[ks] - self.memory - 1e-12))
-            inputs = dict(zip(problem.inputs.names, ev.candidate.w[:, : len(times)], strict=True))
-            tr = simulate_sampled(problem.system, inputs, times, start=problem.start_values(ev.candidate),
-                                  substeps=problem.options.substeps, structure=self.structure,
-                                  window=(lo, ks))
-        else:
-            tr = problem.simulate(ev.candidate, linearize="stages")
-        ctx.counters.linearizations += 1
-        if not np.array_equal(tr.outputs, ev.trace.outputs[:, : tr.outputs.shape[1]]):
-            raise FmuError("the linearizing re-simulation differs from the evaluated one "
-                           "(the FMU is not deterministic)", fmu=getattr(problem.system, "name", None))
-        if self.mode == "sampled":
-            g = sampled_gradient(tr, ev.robustness, cost=self.cost, memory=self.memory, scaled=True)
-            dw = np.zeros_like(ev.candidate.w)
-            dw[:, : g.dw.shape[1]] = g.dw
-            return Gradient(g.cost, g.dx0, dw, g.mode, g.cost_kind, g.critical_index)
-        return adjoint_gradient(tr, ev.robustness, mode=self.mode, cost=self.cost)
+        return linearized_gradient(ctx, ev, mode=self.mode, cost=self.cost, memory=self.memory,
+                                   structure=self.structure, initial=False)
 
     def descend_family(self, ctx: SearchContext, family: PiecewiseConstant, values: np.ndarray) -> Evaluation:
         problem = ctx.problem

@@ -269,7 +269,46 @@ def test_problem_and_gradient_descent_plug_in(maglev):
     assert g.mode == "sampled" and g.dw.shape == (1, len(problem.times))
     res = falsify(problem, search=GradientDescent(mode="sampled", max_iterations=2),
                   budget=Budget(max_simulations=3), seed=0)
-    assert res.simulations <= 3 and res.linearizations == res.simulations
+    # candidates are simulated plainly; the start and each accepted one are differentiated once more
+    assert res.simulations <= 3 and 1 <= res.linearizations <= res.simulations
+
+
+def test_auto_mode_picks_the_sampled_gradient_for_discrete_states(maglev, fmu_path):
+    problem = maglev_problem(maglev, SHORT, 4.0)
+    assert GradientDescent().mode == "auto"
+    assert GradientDescent().resolved(problem).mode == "sampled"
+    linear = FmuSystem(fmu_path("LinearTest"))
+    try:
+        lp = Problem(linear, Requirement.parse("always (y1 < 10)"),
+                     InputSpace((InputRange(linear.input_names[0], -1.0, 1.0),), grid(1.0)))
+        assert GradientDescent().resolved(lp).mode == "discrete"
+    finally:
+        linear.close()
+    # with a solver the sampled gradient cannot differentiate, auto falls back and says so
+    cv = dataclasses.replace(problem, options=dataclasses.replace(problem.options, solver="cvode"))
+    with pytest.warns(UserWarning, match="discrete states .* frozen"):
+        assert GradientDescent().resolved(cv).mode == "discrete"
+
+
+def test_lazy_gradient_of_a_plain_evaluation_equals_the_full_sweep(maglev):
+    from fmu_falsifier.sampled import linearized_gradient
+    from fmu_falsifier.search.base import SearchContext
+
+    problem = maglev_problem(maglev, SHORT, 4.0)
+    cand = Candidate(np.zeros(0), step_ref(problem.times)[None, :])
+    ctx = SearchContext(problem, Budget(max_simulations=5), seed=0, confirm=False)
+    ev = problem.evaluate(cand)  # plain: no probes
+    assert "sampled" not in ev.trace.info
+    lazy = linearized_gradient(ctx, ev, structure={"derivatives": ["i_held"],
+                                                   "update": ["yn_last", "un_last", "un_prev"],
+                                                   "outputs": ["i_held"]})
+    full = problem.simulate(cand, linearize="sampled")
+    exact = sampled_gradient(full, ev.robustness, scaled=True)
+    assert ctx.counters.linearizations == 1 and ctx.counters.simulations == 0
+    k = ev.robustness.critical_index
+    assert np.any(lazy.dw[0, :k] != 0)
+    a, b = lazy.dw[0] / np.abs(lazy.dw).max(), exact.dw[0] / np.abs(exact.dw).max()
+    np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12)
 
 
 def test_piecewise_constant_lift_and_pullback_are_adjoint():
@@ -343,3 +382,36 @@ def test_linear_sampled_loop_gradient_is_exact(settable_sampled_test):
         # r is read only at the samples (every 10th grid point): zero sensitivity elsewhere
         nz = np.nonzero(g.dw[0])[0]
         assert len(nz) > 3 and np.all(nz % 10 == 0)
+
+
+# ------------------------------------------------------------------------------------------------
+# an input class (ARCH instance 1: steps at least 3 s apart) is kept by every search
+# ------------------------------------------------------------------------------------------------
+
+def step_times(w: np.ndarray, dt: float = 0.01) -> np.ndarray:
+    return np.flatnonzero(np.any(w[:, 1:] != w[:, :-1], axis=0)) * dt + dt
+
+
+@pytest.mark.parametrize("method", ["sa+gd", "ur+gd", "gd"])
+def test_a_min_step_class_is_kept_by_the_local_search_too(maglev, method):
+    from fmu_falsifier.search.registry import make_strategy
+
+    problem = maglev_problem(maglev, "always[2,12] (abs(Pos - Ref) < 5)", 12.0)   # holds: the search runs on
+    par = {"kind": "hold", "control_points": 4, "varying_times": True, "min_step": 3.0}
+    search = make_strategy(method, parameterization=par, **({} if method == "gd" else {"patience": 2}))
+    seen = []
+    res = falsify(problem, search=search, budget=Budget(max_simulations=14), seed=3,
+                  callback=lambda ev: seen.append(ev.candidate))
+    assert not res.falsified and res.simulations <= 14
+    assert any(c.origin == "gd" for c in seen), "the local search never ran"
+    for c in seen:
+        gaps = np.diff(step_times(c.w))
+        assert len(step_times(c.w)) <= 3 and np.all(gaps >= 3.0 - 1e-9), (c.origin, step_times(c.w))
+
+
+def test_the_linearized_margin_refuses_frozen_discrete_states(maglev):
+    from fmu_falsifier.errors import FalsifierError
+    from fmu_falsifier.margin import worst_case_margin
+
+    with pytest.raises(FalsifierError, match="discrete states"):
+        worst_case_margin(maglev_problem(maglev, SHORT, 4.0))

@@ -14,7 +14,9 @@ budget).
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -25,13 +27,36 @@ from ..problem import Candidate, Evaluation
 from .base import SearchContext, Strategy
 
 
+def auto_mode(problem) -> str:
+    """What ``GradientDescent(mode="auto")`` uses on ``problem``: ``"sampled"`` when its FMU has
+    discrete states and the gradient through their updates can be had
+    (:func:`fmu_falsifier.sampled.sampled_unavailable`), else ``"discrete"``, with a warning when
+    discrete states are held frozen because that gradient is not available."""
+    from ..sampled import discrete_states, sampled_unavailable
+
+    names, _ = discrete_states(problem.system)
+    if not names:
+        return "discrete"
+    why = sampled_unavailable(problem)
+    if why is None:
+        return "sampled"
+    warnings.warn(f"{getattr(problem.system, 'name', 'the FMU')} has discrete states ({', '.join(names)}) but "
+                  f"the gradient through their updates is not available ({why}): the local search holds "
+                  "them frozen between their events (exact when they do not depend on the inputs or states)",
+                  stacklevel=3)
+    return "discrete"
+
+
 @dataclass(frozen=True)
 class GradientDescent(Strategy):
     """The local search (paper §4.2, Algorithm 1).
 
     ``mode``: ``"discrete"`` (exact gradient of the RK4 simulation), ``"continuous"`` (the
-    paper's interpolated costate, with Jacobians every ``stride`` grid points) or ``"sampled"``
-    (``"discrete"`` plus the FMU's discrete controller states, :mod:`fmu_falsifier.sampled`).
+    paper's interpolated costate, with Jacobians every ``stride`` grid points), ``"sampled"``
+    (``"discrete"`` plus the FMU's discrete controller states, :mod:`fmu_falsifier.sampled`) or
+    ``"auto"`` (the default): ``"sampled"`` when the FMU has discrete states — a sampled-data
+    controller, whose input reaches the plant only through its updates, so that the frozen
+    ``"discrete"`` gradient misses it — and ``"discrete"`` otherwise.
     ``cost``: ``"robustness"`` (signed ρ) or ``"distance"`` (the
     paper's ½‖y(t*) − z*‖²). ``h0``: first step as a fraction of the box width (``normalize``),
     or the paper's absolute step on the raw costate direction (``normalize=False``); ``c > 1``: the
@@ -48,9 +73,16 @@ class GradientDescent(Strategy):
     search inside that input family: the gradient is taken with respect to the family's
     parameters θ by the chain rule (∂w/∂θ by central differences of the parameterization, no
     simulation), and θ moves in its box. Without it the whole signal on the grid moves.
+
+    In ``"sampled"`` mode candidates are simulated plainly and only accepted ones are
+    differentiated, by one more run with the probes, up to t* only
+    (:func:`fmu_falsifier.sampled.linearized_gradient`; a linearization, not a simulation):
+    the probes cost several plain runs. ``memory`` (seconds) truncates that sweep before t*,
+    ``structure`` (a :class:`~fmu_falsifier.sampled.DiscreteStructure`) declares which discrete
+    states each part reads (fewer probes).
     """
 
-    mode: str = "discrete"
+    mode: str = "auto"
     cost: str = "robustness"
     h0: float = 0.5
     c: float = 2.0
@@ -62,11 +94,13 @@ class GradientDescent(Strategy):
     normalize: bool = True
     vertex_jumps: int = 0
     parameterization: Any = None
+    memory: float | None = None
+    structure: Any = None
     name: str = "gd"
 
     def __post_init__(self) -> None:
-        if self.mode not in MODES:
-            raise ValueError(f"GradientDescent.mode {self.mode!r}: expected one of {', '.join(MODES)}")
+        if self.mode not in MODES and self.mode != "auto":
+            raise ValueError(f"GradientDescent.mode {self.mode!r}: expected auto or one of {', '.join(MODES)}")
         if self.cost not in COSTS:
             raise ValueError(f"GradientDescent.cost {self.cost!r}: expected one of {', '.join(COSTS)}")
         if not self.c > 1 or not self.h0 > 0:
@@ -76,27 +110,38 @@ class GradientDescent(Strategy):
     def linearize(self) -> str:
         return {"discrete": "stages", "sampled": "sampled"}.get(self.mode, "grid")
 
+    def resolved(self, problem) -> GradientDescent:
+        """This configuration with ``mode="auto"`` made concrete for ``problem``."""
+        if self.mode != "auto":
+            return self
+        return dataclasses.replace(self, mode=auto_mode(problem))
+
     def run(self, ctx: SearchContext) -> None:
+        if self.mode == "auto":
+            return self.resolved(ctx.problem).run(ctx)
         lin = "stages" if self.vertex_jumps and self.linearize != "sampled" else self.linearize
         start = ctx.evaluate(ctx.problem.nominal(), linearize=lin, stride=self.stride)
         self.descend(ctx, start)
 
     def descend(self, ctx: SearchContext, start: Evaluation) -> Evaluation:
         """Run Algorithm 1 from an evaluated candidate; return the best evaluation reached."""
+        if self.mode == "auto":
+            return self.resolved(ctx.problem).descend(ctx, start)
         problem = ctx.problem
-        lin = "stages" if self.vertex_jumps and self.linearize != "sampled" else self.linearize
+        lazy = self.mode == "sampled"  # plain candidates; the accepted ones are differentiated
+        lin = "stages" if self.vertex_jumps and not lazy else self.linearize
+        each = None if lazy else lin
         if self.parameterization is not None and start.candidate.params is None:
             par = self._bound(problem)  # stay in the family: start from its nominal member
-            start = ctx.evaluate(par.candidate(par.nominal(), origin=self.name), linearize=lin,
+            start = ctx.evaluate(par.candidate(par.nominal(), origin=self.name), linearize=each,
                                  stride=self.stride)
-        if start.failed or start.trace is None or start.trace.info.get("jacobians") is None \
-                or (lin == "stages" and start.trace.stages is None) \
-                or (lin == "sampled" and "sampled" not in start.trace.info):
-            start = ctx.evaluate(start.candidate, linearize=lin, stride=self.stride)
+        if start.failed or start.trace is None or (not lazy and (
+                start.trace.info.get("jacobians") is None or (lin == "stages" and start.trace.stages is None))):
+            start = ctx.evaluate(start.candidate, linearize=each, stride=self.stride)
         if start.failed or start.robustness is None or start.robustness.critical_index is None:
             return start  # no critical point (e.g. infinite robustness): nothing to differentiate
         best = self._jump(ctx, start) if lin == "stages" else start
-        grad = self._gradient(best, problem.initial.names)
+        grad = self._gradient_at(ctx, best)
         mover = _Family(self._bound(problem)) if self.parameterization is not None else _FreeForm(problem)
         h = self.h0
         stalls = 0
@@ -107,11 +152,11 @@ class GradientDescent(Strategy):
             cand, moved = step
             if moved < self.min_step:
                 break
-            ev = ctx.evaluate(cand, linearize=self.linearize, stride=self.stride)
+            ev = ctx.evaluate(cand, linearize=None if lazy else self.linearize, stride=self.stride)
             if not ev.failed and ev.value < best.value and ev.robustness.critical_index is not None:
                 improvement = best.value - ev.value
                 best = ev
-                grad = self._gradient(best, problem.initial.names)
+                grad = self._gradient_at(ctx, best)
                 h *= self.c
                 stalls = stalls + 1 if improvement < self.min_change else 0
                 if stalls >= self.patience:
@@ -119,6 +164,13 @@ class GradientDescent(Strategy):
             else:
                 h /= self.c
         return best
+
+    def _gradient_at(self, ctx: SearchContext, ev: Evaluation) -> Gradient:
+        if self.mode == "sampled":
+            from ..sampled import linearized_gradient
+
+            return linearized_gradient(ctx, ev, cost=self.cost, memory=self.memory, structure=self.structure)
+        return self._gradient(ev, ctx.problem.initial.names)
 
     def _bound(self, problem):
         from ..parameterization import Parameterization, as_scheme, bind

@@ -22,7 +22,10 @@ such as ``{"kind": "hold", "control_points": 12, "varying_times": True}``) and i
 mapping of :class:`~fmu_falsifier.search.gradient.GradientDescent` options — with
 ``family = true`` the descent stays in the sampler's input parameterization — or a local-search
 object) and the sampler's options. ``gd`` takes GradientDescent's options (and ignores a
-``parameterization``: it moves the whole signal on the grid).
+``parameterization``: it moves the whole signal on the grid). A parameterization that is a
+constraint (``min_step`` with varying times, :func:`~fmu_falsifier.parameterization.constrains`)
+is the input class: then ``family`` defaults to true and ``gd``/``vertex+gd`` keep it too, so
+that no candidate leaves the class.
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 from ..errors import FalsifierError
+from ..parameterization import constrains
 from .base import Sampler, SamplerSearch, Strategy
 from .hybrid import Hybrid
 from .samplers import CmaEs, NelderMead, SimulatedAnnealing, UniformRandom
@@ -80,8 +84,8 @@ def make_strategy(name: str, **options: Any) -> Strategy:
     key = str(name).strip().lower()
     if key not in METHODS:
         raise StrategyError(f"unknown search method {name!r}; valid methods are {', '.join(METHODS)}")
-    if key in ("gd", "vertex+gd"):  # the local search moves the full-resolution signal
-        opts = {k: v for k, v in options.items() if k != "parameterization"}
+    if key in ("gd", "vertex+gd"):  # the full-resolution signal moves, unless the family is a constraint
+        opts = {k: v for k, v in options.items() if k != "parameterization" or constrains(v)}
         if key == "vertex+gd":
             opts = {"vertex_jumps": 5, "name": "vertex+gd", **opts}
         return _build(_gradient_descent(), key, opts)
@@ -95,7 +99,10 @@ def make_strategy(name: str, **options: Any) -> Strategy:
     local = opts.pop("local", None)
     if local is None or isinstance(local, Mapping):
         local_opts = dict(local or {})
-        if local_opts.pop("family", False):  # the local search stays in the sampler's input family
+        family = local_opts.pop("family", None)  # default: stay in the family when it is a constraint
+        if family is None:
+            family = constrains(opts.get("parameterization"))
+        if family:  # the local search stays in the sampler's input family
             local_opts.setdefault("parameterization", opts.get("parameterization"))
         local = _build(_gradient_descent(), "gd", local_opts)
     sampler = _build(SAMPLERS[sampler_name], key, opts)

@@ -249,15 +249,14 @@ def fmu_check() -> str:
         lines.append(f"| {solver} | {', '.join(f'{e:.3f}' for e in per)} | "
                      f"{tr['i'].min() >= -1 and tr['i'].max() <= 4} |")
     lines.append("")
-    lines.append("| constant Ref | robustness, beta 0.03 (RK4) | beta 0.04 (RK4) | beta 0.03 (CVode 1e-12) |")
-    lines.append("|---|---|---|---|")
-    from fmu_falsifier.problem import TIGHT
-
-    for c in (1.0, 2.0, 3.0):
-        tr = system.simulate({"Ref": c}, t)
-        tight = system.simulate({"Ref": c}, t, solver="cvode", rtol=TIGHT.rtol, atol=TIGHT.atol)
-        runs = ((0.03, tr), (0.04, tr), (0.03, tight))
-        vals = [robustness(parse(requirement(b)), x).value for b, x in runs]
+    lines.append("| constant Ref | beta 0.03: RK4 | RK4 1 ms | CVode 1e-10 | CVode 1e-12 | beta 0.04: RK4 |")
+    lines.append("|---|---|---|---|---|---|")
+    solvers = ({}, {"substeps": 10}, {"solver": "cvode", "rtol": 1e-10, "atol": 1e-12},
+               {"solver": "cvode", "rtol": 1e-12, "atol": 1e-14})
+    for c in (1.0, 1.05, 2.0, 3.0):
+        traces = [system.simulate({"Ref": c}, t, **kw) for kw in solvers]
+        vals = [robustness(parse(requirement(0.03)), x).value for x in traces]
+        vals.append(robustness(parse(requirement(0.04)), traces[0]).value)
         lines.append(f"| {c:g} | " + " | ".join(f"{v:+.4f}" for v in vals) + " |")
     return "\n".join(lines)
 

@@ -137,9 +137,10 @@ def worst_case_margin(problem: Problem, *, around: Candidate | None = None, para
     Refused (:class:`~fmu_falsifier.errors.FalsifierError`) for an FMU whose discrete states the
     sampled gradient can differentiate (a sampled controller, :mod:`fmu_falsifier.sampled`): the
     linearization holds them frozen, so the controller would look open-loop and the estimate would
-    be meaningless. Discrete states it cannot probe are held frozen, with a warning.
+    be meaningless. Discrete states it cannot probe are held frozen (exact when they do not
+    depend on the inputs or states), with a warning when the user could change that.
     """
-    from .sampled import discrete_states, sampled_unavailable
+    from .sampled import NOT_SETTABLE, discrete_states, sampled_unavailable
 
     names, _ = discrete_states(problem.system)
     if names:
@@ -149,9 +150,10 @@ def worst_case_margin(problem: Problem, *, around: Candidate | None = None, para
             raise FalsifierError(f"{fmu} has discrete states ({', '.join(names)}) updated by a sampled "
                                  "controller; the linearized margin holds them frozen and would not describe "
                                  "the closed loop")
-        warnings.warn(f"{fmu} has discrete states ({', '.join(names)}) that the harness cannot probe ({why}); "
-                      "the margin holds them frozen between their events (exact when they do not depend on "
-                      "the inputs or states)", stacklevel=2)
+        if why != NOT_SETTABLE:
+            warnings.warn(f"{fmu} has discrete states ({', '.join(names)}) that the harness cannot probe ({why}); "
+                          "the margin holds them frozen between their events (exact when they do not depend on "
+                          "the inputs or states)", stacklevel=2)
     t0 = time.perf_counter()
     cand = around or problem.nominal()
     tr = problem.simulate(cand, linearize="stages")

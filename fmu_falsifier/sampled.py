@@ -75,6 +75,9 @@ from .stl import Robustness
 from .trace import Trace
 
 FD_STEP = 1e-8
+#: :func:`sampled_unavailable`'s answer for an FMU that refuses to set its discrete states.
+NOT_SETTABLE = ("its discrete states cannot be set in event mode, which the sampled gradient needs "
+                "(an extension of FMI 2.0)")
 
 
 def discrete_states(system) -> tuple[tuple[str, ...], tuple[int, ...]]:
@@ -108,8 +111,7 @@ def sampled_unavailable(problem: Problem) -> str | None:
         why = None
     except FmuError as exc:
         refused = exc.function == "fmi2SetReal"
-        why = ("its discrete states cannot be set in event mode, which the sampled gradient needs (an "
-               "extension of FMI 2.0)") if refused else f"probing its discrete states failed: {exc}"
+        why = NOT_SETTABLE if refused else f"probing its discrete states failed: {exc}"
     system._sampled_unavailable = why
     return why
 

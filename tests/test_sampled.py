@@ -290,6 +290,23 @@ def test_auto_mode_picks_the_sampled_gradient_for_discrete_states(maglev, fmu_pa
         assert GradientDescent().resolved(cv).mode == "discrete"
 
 
+def test_auto_mode_holds_unsettable_discrete_states_frozen(fmu_path):
+    import warnings
+
+    from fmu_falsifier.sampled import NOT_SETTABLE, sampled_unavailable
+
+    sc = FmuSystem(fmu_path("SteamCondenser"))   # Pref: a set point changed by a time event, not settable
+    try:
+        problem = Problem(sc, Requirement.parse("always (p < 200)"),
+                          InputSpace((InputRange("Fs", 3.99, 4.01, 4.0),), grid(1.0)))
+        assert sampled_unavailable(problem) == NOT_SETTABLE
+        with warnings.catch_warnings():   # nothing the user could change: no warning
+            warnings.simplefilter("error")
+            assert GradientDescent().resolved(problem).mode == "discrete"
+    finally:
+        sc.close()
+
+
 def test_lazy_gradient_of_a_plain_evaluation_equals_the_full_sweep(maglev):
     from fmu_falsifier.sampled import linearized_gradient
     from fmu_falsifier.search.base import SearchContext

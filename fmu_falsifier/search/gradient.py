@@ -30,9 +30,11 @@ from .base import SearchContext, Strategy
 def auto_mode(problem) -> str:
     """What ``GradientDescent(mode="auto")`` uses on ``problem``: ``"sampled"`` when its FMU has
     discrete states and the gradient through their updates can be had
-    (:func:`fmu_falsifier.sampled.sampled_unavailable`), else ``"discrete"``, with a warning when
-    discrete states are held frozen because that gradient is not available."""
-    from ..sampled import discrete_states, sampled_unavailable
+    (:func:`fmu_falsifier.sampled.sampled_unavailable`), else ``"discrete"``: the discrete states
+    are held frozen between their events, which is exact when they do not depend on the inputs or
+    states. A warning says so when the user could change it (solver, isolation, FMU state); an FMU
+    that does not let its discrete states be set leaves no choice, and gets no warning."""
+    from ..sampled import NOT_SETTABLE, discrete_states, sampled_unavailable
 
     names, _ = discrete_states(problem.system)
     if not names:
@@ -40,6 +42,8 @@ def auto_mode(problem) -> str:
     why = sampled_unavailable(problem)
     if why is None:
         return "sampled"
+    if why == NOT_SETTABLE:  # nothing the user can change (e.g. a set point switched by a time event)
+        return "discrete"
     warnings.warn(f"{getattr(problem.system, 'name', 'the FMU')} has discrete states ({', '.join(names)}) but "
                   f"the gradient through their updates is not available ({why}): the local search holds "
                   "them frozen between their events (exact when they do not depend on the inputs or states)",

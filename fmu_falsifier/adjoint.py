@@ -69,15 +69,21 @@ def terminal_sensitivity(trace: Trace, rob: Robustness, cost: str) -> tuple[floa
     return value, g
 
 
-def _terminal(trace: Trace, jac_k: np.ndarray, g: dict[str, float], nx: int):
-    """λ(t*) and the direct ∂cost/∂w_{k*} from ∂cost/∂y through C, D (states, inputs by identity)."""
-    lam = np.zeros(nx)
+def _terminal(trace: Trace, jac_k: np.ndarray, g: dict[str, float], nx: int, cz_k: np.ndarray | None = None):
+    """λ(t*) and the direct ∂cost/∂w_{k*} from ∂cost/∂y through C, D (states, inputs by identity).
+
+    With ``cz_k`` (∂y/∂z at t*, :mod:`fmu_falsifier.sampled`) λ runs over (x, z).
+    """
+    nz = 0 if cz_k is None else cz_k.shape[1]
+    lam = np.zeros(nx + nz)
     du = np.zeros(len(trace.input_names))
     for name, gy in g.items():
         if name in trace.output_names:
-            row = nx + trace.output_names.index(name)
-            lam += gy * jac_k[row, :nx]
-            du += gy * jac_k[row, nx:]
+            out = trace.output_names.index(name)
+            lam[:nx] += gy * jac_k[nx + out, :nx]
+            if nz:
+                lam[nx:] += gy * cz_k[out]
+            du += gy * jac_k[nx + out, nx:]
         elif name in trace.state_names:
             lam[trace.state_names.index(name)] += gy
         elif name in trace.input_names:

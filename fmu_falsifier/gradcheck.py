@@ -63,36 +63,49 @@ def check_gradient(problem: Problem, candidate: Candidate, *, mode: str = "discr
         g = gradient(tr, rob, mode=mode, cost="distance", initial_states=problem.initial.names)
     else:
         cost_fd = cost
+    return compare_with_differences(problem, candidate, g, rob, cost=cost_fd, mode=mode, samples=samples,
+                                    step=step, seed=seed)
+
+
+def compare_with_differences(problem: Problem, candidate: Candidate, g, rob, *, cost: str, mode: str,
+                             samples: int = 40, step: float = FD_STEP, seed: int = 0) -> GradientCheck:
+    """Compare the gradient ``g`` at ``candidate`` with central differences of the real simulation.
+
+    Checks the ``samples // 2`` largest input components, the rest drawn at random, and every
+    searched start value. ``step`` is relative to each box width, and each difference is divided by
+    the representable step. t* and z* are held at those of ``rob`` (:func:`_fixed_cost`).
+    """
+    k = int(rob.critical_index)
     rng = np.random.default_rng(seed)
     flat = np.abs(g.dw).ravel()
     top = np.argsort(flat)[::-1][: samples // 2]
     rest = rng.choice(flat.size, size=min(samples - len(top), flat.size), replace=False)
     idx = np.unique(np.concatenate([top, rest]))
+    width = problem.inputs.upper - problem.inputs.lower
     ad, fd = [], []
-    width = (problem.inputs.upper - problem.inputs.lower)
     for j in idx:
         i, kk = np.unravel_index(j, g.dw.shape)
         h = step * max(width[i], 1e-12)
         wp, wm = candidate.w.copy(), candidate.w.copy()
         wp[i, kk] += h
         wm[i, kk] -= h
-        fp = _fixed_cost(problem, Candidate(candidate.x0, wp), rob, cost_fd, k)
-        fm = _fixed_cost(problem, Candidate(candidate.x0, wm), rob, cost_fd, k)
+        fp = _fixed_cost(problem, Candidate(candidate.x0, wp), rob, cost, k)
+        fm = _fixed_cost(problem, Candidate(candidate.x0, wm), rob, cost, k)
         ad.append(g.dw[i, kk])
-        fd.append((fp - fm) / (2 * h))
+        fd.append((fp - fm) / (wp[i, kk] - wm[i, kk]))
     for i in range(len(problem.initial.names)):
         h = step * max(problem.initial.upper[i] - problem.initial.lower[i], 1e-12)
         xp, xm = candidate.x0.copy(), candidate.x0.copy()
         xp[i] += h
         xm[i] -= h
-        fp = _fixed_cost(problem, Candidate(xp, candidate.w), rob, cost_fd, k)
-        fm = _fixed_cost(problem, Candidate(xm, candidate.w), rob, cost_fd, k)
+        fp = _fixed_cost(problem, Candidate(xp, candidate.w), rob, cost, k)
+        fm = _fixed_cost(problem, Candidate(xm, candidate.w), rob, cost, k)
         ad.append(g.dx0[i])
-        fd.append((fp - fm) / (2 * h))
+        fd.append((fp - fm) / (xp[i] - xm[i]))
     a, f = np.array(ad), np.array(fd)
     cos = float(a @ f / (np.linalg.norm(a) * np.linalg.norm(f) + 1e-300))
     rel = float(np.max(np.abs(a - f)) / (np.max(np.abs(f)) + 1e-300))
-    return GradientCheck(cos, rel, len(a), a, f, mode, cost_fd)
+    return GradientCheck(cos, rel, len(a), a, f, mode, cost)
 
 
 def _linear_predicate(rob, tr, k) -> bool:

@@ -64,7 +64,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from .adjoint import Gradient, _rk4_step_jacobians, terminal_sensitivity
+from .adjoint import Gradient, _rk4_step_jacobians, _terminal, terminal_sensitivity
 from .adjoint import gradient as adjoint_gradient
 from .errors import FmuError
 from .fmu.integrate import MeLoop, RunRequest
@@ -367,20 +367,13 @@ class SampledLoop(MeLoop):
         self._cz_done[k] = True
         if not self.cols_y or not buf.ny:
             return
-        self._save(self.p.post)
-        self._c("fmi2EnterEventMode", self._enter(self.c))
-        z = self.z_now()
-        for j in self.cols_y:
-            out = []
-            for sign in (0, 1):
-                v = self._step(z[j])[sign]
-                self._set_one(self.p.zvr[j], v, "a discrete state")
-                out.append((v, self.outputs()))
-                self.p.calls += 1
-            self._set_one(self.p.zvr[j], z[j], "a discrete state")
-            (a, ya), (b, yb) = out
-            self.cz[k, :, j] = (ya - yb) / (a - b)
-        self._restore(self.p.post)
+
+        def measure() -> np.ndarray:
+            self.p.calls += 1
+            return self.outputs()
+
+        for j, slope in self._z_differences(self.cols_y, measure):
+            self.cz[k, :, j] = slope
 
     def _stage_z_jacobian(self, k: int, points: list[tuple[float, np.ndarray]]) -> None:
         """∂f/∂z at the RK4 stage points of interval k (z = z_k, the instance after the interval)."""
@@ -388,23 +381,38 @@ class SampledLoop(MeLoop):
         if len(points) != 4 * m:
             raise FmuError(f"expected {4 * m} RK4 stage evaluations on grid interval {k}, "
                            f"got {len(points)}", fmu=self.sys.name)
+
+        def measure() -> np.ndarray:
+            d = np.empty((len(points), nx))
+            for i, (ts, xs) in enumerate(points):
+                d[i] = MeLoop.rhs(self, ts, xs)
+                self.p.calls += 3
+            return d
+
+        for j, slope in self._z_differences(self.cols_f, measure):
+            self.bz[k, :, :, :, j] = slope.reshape(m, 4, nx)
+
+    def _z_differences(self, columns, measure: Callable[[], np.ndarray]) -> list[tuple[int, np.ndarray]]:
+        """Central differences of ``measure()`` in each discrete state of ``columns``.
+
+        From the instance's current point (saved, then restored): event mode, each ``z_j`` set to
+        ``z_j ± h`` in turn (the runtime's ``settable_discrete_states`` extension) and back.
+        """
+        slopes = []
         self._save(self.p.post)
         self._c("fmi2EnterEventMode", self._enter(self.c))
         z = self.z_now()
-        for j in self.cols_f:
+        for j in columns:
             out = []
             for sign in (0, 1):
                 v = self._step(z[j])[sign]
                 self._set_one(self.p.zvr[j], v, "a discrete state")
-                d = np.empty((len(points), nx))
-                for i, (ts, xs) in enumerate(points):
-                    d[i] = MeLoop.rhs(self, ts, xs)
-                    self.p.calls += 3
-                out.append((v, d))
+                out.append((v, measure()))
             self._set_one(self.p.zvr[j], z[j], "a discrete state")
-            (a, da), (b, db) = out
-            self.bz[k, :, :, :, j] = ((da - db) / (a - b)).reshape(m, 4, nx)
+            (a, ya), (b, yb) = out
+            slopes.append((j, (ya - yb) / (a - b)))
         self._restore(self.p.post)
+        return slopes
 
     def finish(self, n: int) -> None:
         """The last grid point: its discrete state and (without an event there) ∂y/∂z."""
@@ -507,25 +515,6 @@ def simulate_sampled(system, inputs: Mapping[str, object] | None, times: Sequenc
                  input_names=system.input_names, stages=res.stages, info=info)
 
 
-def _terminal(trace: Trace, jac_k: np.ndarray, cz_k: np.ndarray, g: dict[str, float], nx: int, nz: int):
-    """λ(t*) over (x, z) and the direct ∂cost/∂w_{k*}, from ∂cost/∂(signals at t*)."""
-    lam = np.zeros(nx + nz)
-    du = np.zeros(len(trace.input_names))
-    for name, gy in g.items():
-        if name in trace.output_names:
-            row = trace.output_names.index(name)
-            lam[:nx] += gy * jac_k[nx + row, :nx]
-            lam[nx:] += gy * cz_k[row]
-            du += gy * jac_k[nx + row, nx:]
-        elif name in trace.state_names:
-            lam[trace.state_names.index(name)] += gy
-        elif name in trace.input_names:
-            du[trace.input_names.index(name)] += gy
-        else:
-            raise KeyError(f"critical signal {name!r} is not in the trace")
-    return lam, du
-
-
 def step_jacobians(trace: Trace, upto: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """∂x⁻_{k+1}/∂x_k, ∂x⁻_{k+1}/∂w_k and ∂x⁻_{k+1}/∂z_k of the RK4 grid steps k < ``upto``."""
     lin: SampledLinearization = trace.info["sampled"]
@@ -575,7 +564,7 @@ def sampled_gradient(trace: Trace, rob: Robustness, *, cost: str = "robustness",
     # true values: dw[:, k] = mant[:, k] * 2**ex[k], λ = lam * 2**e
     mant = np.zeros((nu, n))
     ex = np.zeros(n, dtype=np.int64)
-    lam, du = _terminal(trace, jac[ks], lin.cz[ks], g, nx, nz)
+    lam, du = _terminal(trace, jac[ks], g, nx, cz_k=lin.cz[ks])
     mant[:, ks] += du
     e = 0
 
@@ -632,8 +621,7 @@ def check_gradient(problem, candidate, *, cost: str = "robustness", samples: int
     finite difference measures the derivative only while no clipped sample changes side and the
     perturbation stays in the linear regime, which for Maglev over ~2 s means ≲ 1e-8.
     """
-    from .gradcheck import GradientCheck, _fixed_cost
-    from .problem import Candidate
+    from .gradcheck import compare_with_differences
     from .stl import robustness
 
     tr = simulate_sampled(problem.system, dict(zip(problem.inputs.names, candidate.w, strict=True)),
@@ -642,37 +630,8 @@ def check_gradient(problem, candidate, *, cost: str = "robustness", samples: int
                           structure=structure)
     rob = robustness(problem.requirement.formula, tr)
     g = sampled_gradient(tr, rob, cost=cost, initial_states=problem.initial.names)
-    k = int(rob.critical_index)
-    rng = np.random.default_rng(seed)
-    flat = np.abs(g.dw).ravel()
-    top = np.argsort(flat)[::-1][: samples // 2]
-    rest = rng.choice(flat.size, size=min(samples - len(top), flat.size), replace=False)
-    idx = np.unique(np.concatenate([top, rest]))
-    width = problem.inputs.upper - problem.inputs.lower
-    ad, fd = [], []
-    for j in idx:
-        i, kk = np.unravel_index(j, g.dw.shape)
-        h = step * max(width[i], 1e-12)
-        wp, wm = candidate.w.copy(), candidate.w.copy()
-        wp[i, kk] += h
-        wm[i, kk] -= h
-        fp = _fixed_cost(problem, Candidate(candidate.x0, wp), rob, cost, k)
-        fm = _fixed_cost(problem, Candidate(candidate.x0, wm), rob, cost, k)
-        ad.append(g.dw[i, kk])
-        fd.append((fp - fm) / (wp[i, kk] - wm[i, kk]))
-    for i in range(len(problem.initial.names)):
-        h = step * max(problem.initial.upper[i] - problem.initial.lower[i], 1e-12)
-        xp, xm = candidate.x0.copy(), candidate.x0.copy()
-        xp[i] += h
-        xm[i] -= h
-        fp = _fixed_cost(problem, Candidate(xp, candidate.w), rob, cost, k)
-        fm = _fixed_cost(problem, Candidate(xm, candidate.w), rob, cost, k)
-        ad.append(g.dx0[i])
-        fd.append((fp - fm) / (xp[i] - xm[i]))
-    a, f = np.array(ad), np.array(fd)
-    cos = float(a @ f / (np.linalg.norm(a) * np.linalg.norm(f) + 1e-300))
-    rel = float(np.max(np.abs(a - f)) / (np.max(np.abs(f)) + 1e-300))
-    return GradientCheck(cos, rel, len(a), a, f, "sampled", cost)
+    return compare_with_differences(problem, candidate, g, rob, cost=cost, mode="sampled", samples=samples,
+                                    step=step, seed=seed)
 
 
 def linearized_gradient(ctx: SearchContext, ev: Evaluation, *, mode: str = "sampled", cost: str = "robustness",

@@ -12,7 +12,7 @@ import numpy as np
 from _common import FNN_REQ, SC_REQ, fmu, grid
 
 from fmu_falsifier.fmu import FmuSystem
-from fmu_falsifier.gradcheck import check_gradient
+from fmu_falsifier.gradients.check import check_gradient
 from fmu_falsifier.problem import Candidate, Problem, Requirement
 from fmu_falsifier.signals import InitialSpace, InputRange, InputSpace
 

@@ -12,7 +12,7 @@ import time
 
 from _common import best_of, sc_problem
 
-from fmu_falsifier.adjoint import gradient
+from fmu_falsifier.gradients import gradient
 from fmu_falsifier.stl import robustness
 
 

@@ -59,7 +59,7 @@ def requirement(beta: float, alpha: float = 0.005) -> str:
 
 def draw_instance1(rng: np.random.Generator, problem):
     """A random member of instance 1 (see the module docstring)."""
-    from fmu_falsifier.sampled import PiecewiseConstant
+    from fmu_falsifier.search.family import PiecewiseConstant
 
     n = len(problem.times)
     p = int(rng.integers(1, 14))
@@ -72,7 +72,7 @@ def draw_instance1(rng: np.random.Generator, problem):
 
 def draw_instance2(rng: np.random.Generator, problem):
     """A random member of instance 2: three pieces of equal length."""
-    from fmu_falsifier.sampled import PiecewiseConstant
+    from fmu_falsifier.search.family import PiecewiseConstant
 
     n = len(problem.times)
     starts = np.round(np.arange(3) * (T / 3) / DT).astype(int)
@@ -92,7 +92,8 @@ def make_problem(system, beta: float):
 
 def make_search(method: str, instance: int, memory: float):
     """The search called ``method``; ``gd-local:0.05`` gives gd-local a memory of 0.05 s."""
-    from fmu_falsifier.sampled import DiscreteStructure, FamilyDescent, FamilyRandom
+    from fmu_falsifier.fmu.sampled import DiscreteStructure
+    from fmu_falsifier.search.family import FamilyDescent, FamilyRandom
 
     method, _, arg = method.partition(":")
     memory = float(arg) if arg else memory
@@ -113,11 +114,11 @@ def make_search(method: str, instance: int, memory: float):
 
 def _random_direction_class():
     """FamilyDescent with a random Gaussian direction per accepted point (the null model)."""
-    from fmu_falsifier.adjoint import Gradient
-    from fmu_falsifier.sampled import FamilyDescent
+    from fmu_falsifier.gradients import Gradient
+    from fmu_falsifier.search.family import FamilyDescent
 
     class RandomDirection(FamilyDescent):
-        def _linearized_gradient(self, ctx, ev):
+        def gradient_at(self, ctx, ev):
             ctx.check()
             w = ev.candidate.w   # one N(0, 1) per piece: at the piece starts (where w changes)
             starts = np.flatnonzero(np.concatenate([[True], np.any(w[:, 1:] != w[:, :-1], axis=0)]))
@@ -328,9 +329,11 @@ def descent_study(count: int, beta: float = 0.03, iterations: int = 10, memory: 
 
 def gradcheck_figures() -> str:
     """Cost per gradient and the gradient-check figures (the ones quoted in the results document)."""
-    from fmu_falsifier.gradcheck import _fixed_cost
+    from fmu_falsifier.fmu.sampled import DiscreteStructure, simulate_sampled
+    from fmu_falsifier.gradients.check import check_sampled_gradient as check_gradient
+    from fmu_falsifier.gradients.check import fixed_cost
+    from fmu_falsifier.gradients.sampled import sampled_gradient
     from fmu_falsifier.problem import Candidate
-    from fmu_falsifier.sampled import DiscreteStructure, check_gradient, sampled_gradient, simulate_sampled
     from fmu_falsifier.stl import robustness
 
     system = _system()
@@ -385,8 +388,8 @@ def gradcheck_figures() -> str:
             wp, wm = w[None, :].copy(), w[None, :].copy()
             wp[0, j] += h
             wm[0, j] -= h
-            fp = _fixed_cost(problem, Candidate(np.zeros(0), wp), rob, "robustness", k)
-            fm = _fixed_cost(problem, Candidate(np.zeros(0), wm), rob, "robustness", k)
+            fp = fixed_cost(problem, Candidate(np.zeros(0), wp), rob, "robustness", k)
+            fm = fixed_cost(problem, Candidate(np.zeros(0), wm), rob, "robustness", k)
             ad.append(g.dw[0, j])
             fd.append((fp - fm) / (wp[0, j] - wm[0, j]))
         ad, fd = np.array(ad), np.array(fd)

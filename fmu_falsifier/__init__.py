@@ -12,9 +12,9 @@ __version__ = "0.1.0"
 _EXPORTS = {
     "Budget": "budget", "falsify": "search.base", "Result": "search.base", "load_spec": "spec",
     "make_strategy": "search.registry", "FmuSystem": "fmu", "Problem": "problem",
-    "Requirement": "problem", "Candidate": "problem", "InputRange": "signals", "InputSpace": "signals",
+    "Requirement": "problem", "Candidate": "signals", "InputRange": "signals", "InputSpace": "signals",
     "InitialSpace": "signals", "GradientDescent": "search.gradient", "worst_case_margin": "margin",
-    "check_gradient": "gradcheck", "parse": "stl", "robustness": "stl",
+    "check_gradient": "gradients.check", "parse": "stl", "robustness": "stl",
 }
 __all__ = sorted(_EXPORTS)
 

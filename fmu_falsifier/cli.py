@@ -405,7 +405,7 @@ def _load(path: str, args: argparse.Namespace | None = None) -> Spec:
         return load_spec(path)
     import functools
 
-    from .isolation import IsolatedSystem
+    from .fmu.isolated import IsolatedSystem
     return load_spec(path, opener=functools.partial(IsolatedSystem, timeout=isolate))
 
 

@@ -23,13 +23,14 @@ from __future__ import annotations
 
 import dataclasses
 import time
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
-from .adjoint import _rk4_step_jacobians
 from .errors import FalsifierError
+from .gradient_modes import discrete_state_policy, warn_held_frozen
+from .gradients.discrete import rk4_step_jacobians
+from .parameterization import parameter_differences
 from .problem import Candidate, Evaluation, Problem
 from .stl import robustness
 from .stl.ast import Const, Formula, Iff, Implies, Not, Predicate, Signal
@@ -135,25 +136,18 @@ def worst_case_margin(problem: Problem, *, around: Candidate | None = None, para
     free (the most general input the problem admits). Costs two simulations.
 
     Refused (:class:`~fmu_falsifier.errors.FalsifierError`) for an FMU whose discrete states the
-    sampled gradient can differentiate (a sampled controller, :mod:`fmu_falsifier.sampled`): the
+    sampled gradient can differentiate (a sampled controller, :mod:`fmu_falsifier.gradient_modes`): the
     linearization holds them frozen, so the controller would look open-loop and the estimate would
     be meaningless. Discrete states it cannot probe are held frozen (exact when they do not
     depend on the inputs or states), with a warning when the user could change that.
     """
-    from .sampled import NOT_SETTABLE, discrete_states, sampled_unavailable
-
-    names, _ = discrete_states(problem.system)
-    if names:
+    policy = discrete_state_policy(problem)
+    if policy.sampled:
         fmu = getattr(problem.system, "name", "the FMU")
-        why = sampled_unavailable(problem)
-        if why is None:
-            raise FalsifierError(f"{fmu} has discrete states ({', '.join(names)}) updated by a sampled "
-                                 "controller; the linearized margin holds them frozen and would not describe "
-                                 "the closed loop")
-        if why != NOT_SETTABLE:
-            warnings.warn(f"{fmu} has discrete states ({', '.join(names)}) that the harness cannot probe ({why}); "
-                          "the margin holds them frozen between their events (exact when they do not depend on "
-                          "the inputs or states)", stacklevel=2)
+        raise FalsifierError(f"{fmu} has discrete states ({', '.join(policy.names)}) updated by a sampled "
+                             "controller; the linearized margin holds them frozen and would not describe "
+                             "the closed loop")
+    warn_held_frozen(problem, policy, "the margin", stacklevel=2)
     t0 = time.perf_counter()
     cand = around or problem.nominal()
     tr = problem.simulate(cand, linearize="stages")
@@ -190,7 +184,7 @@ def linearized_worst_case(problem: Problem, cand: Candidate, tr, *, parameteriza
         grads.append(g)
     P = len(preds)
     jac = tr.info["jacobians"]
-    M, N = _rk4_step_jacobians(tr.stages, nx, n - 1)
+    M, N = rk4_step_jacobians(tr.stages, nx, n - 1)
     lo_w = problem.inputs.lower[:, None] - cand.w
     hi_w = problem.inputs.upper[:, None] - cand.w
     Jtheta = None
@@ -263,18 +257,9 @@ def _signals_of(p: Predicate) -> set[str]:
 
 def _param_jacobian(par, theta0: np.ndarray, rel: float = 1e-6) -> np.ndarray:
     """dw/dθ on the grid by central differences of the parameterization (no simulation)."""
-    w0 = par.candidate(theta0).w
-    d = len(theta0)
-    J = np.zeros(w0.shape + (d,))
-    width = np.maximum(par.upper - par.lower, 1e-12)
-    for m in range(d):
-        h = rel * width[m]
-        tp, tm = theta0.copy(), theta0.copy()
-        tp[m] = min(tp[m] + h, par.upper[m])
-        tm[m] = max(tm[m] - h, par.lower[m])
-        if tp[m] == tm[m]:
-            continue
-        J[:, :, m] = (par.candidate(tp).w - par.candidate(tm).w) / (tp[m] - tm[m])
+    J = np.zeros(par.candidate(theta0).w.shape + (len(theta0),))
+    for m, _, dw, dtheta in parameter_differences(par, theta0, rel):
+        J[:, :, m] = dw / dtheta
     return J
 
 

@@ -1,7 +1,7 @@
 """Finite-dimensional input parameterizations for the global samplers (S-TaLiRo style).
 
 A sampler moves in a box of parameter vectors ``θ``; a :class:`Parameterization` maps each ``θ``
-onto a :class:`~fmu_falsifier.problem.Candidate`: the searched start values, and every input
+onto a :class:`~fmu_falsifier.signals.Candidate`: the searched start values, and every input
 signal on the full simulation grid (clipped into its input box), with ``params=θ``.
 
 The layout of ``θ`` is ``[x0 | values of input 1 | ... | values of input m | times of input 1 |
@@ -39,16 +39,13 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from scipy.interpolate import PchipInterpolator
 
 from .errors import FalsifierError
-from .signals import InitialSpace, InputSpace
-
-if TYPE_CHECKING:
-    from .problem import Candidate, Problem
+from .signals import Candidate, InitialSpace, InputSpace, SearchSpace
 
 KINDS = ("hold", "linear", "pchip", "grid")
 _ALIASES = {"pconst": "hold", "zoh": "hold", "piecewise_constant": "hold", "piecewise_linear": "linear"}
@@ -125,7 +122,7 @@ class Scheme:
     def shape_of(self, name: str) -> ControlPoints:
         return self.inputs.get(name, self.default)
 
-    def bind(self, problem: Problem) -> Parameterization:
+    def bind(self, problem: SearchSpace) -> Parameterization:
         return Parameterization(problem.inputs, problem.initial,
                                 tuple(self.shape_of(n) for n in problem.inputs.names))
 
@@ -249,8 +246,6 @@ class Parameterization:
 
     def candidate(self, theta: np.ndarray, origin: str = "") -> Candidate:
         """The candidate of ``θ``: start values, inputs lifted to the full grid, ``params=θ``."""
-        from .problem import Candidate
-
         theta = np.array(theta, dtype=float).reshape(-1)
         x0, w = self.signals(theta)
         return Candidate(x0, w, params=theta, origin=origin)
@@ -344,7 +339,7 @@ def constrains(par: Scheme | ControlPoints | Parameterization | Mapping[str, Any
     return any(s.min_step and s.varying_times for s in shapes)
 
 
-def bind(par: Scheme | Parameterization, problem: Problem) -> Parameterization:
+def bind(par: Scheme | Parameterization, problem: SearchSpace) -> Parameterization:
     """The bound parameterization of ``problem``."""
     if isinstance(par, Parameterization):
         if par.inputs.shape != problem.inputs.shape or par.initial.names != problem.initial.names:
@@ -352,6 +347,29 @@ def bind(par: Scheme | Parameterization, problem: Problem) -> Parameterization:
                                         f"(inputs {par.inputs.names} on {par.inputs.shape[1]} grid points)")
         return par
     return par.bind(problem)
+
+
+def parameter_differences(par: Parameterization, theta: np.ndarray, rel: float = 1e-6
+                          ) -> list[tuple[int, np.ndarray, np.ndarray, float]]:
+    """Central differences of ``θ ↦ (x0, w)``, one parameter at a time: ``(m, Δx0, Δw, Δθ_m)``.
+
+    The step is ``rel`` times the parameter's box width, cut at the box; a parameter whose two
+    points coincide (a zero-width box) is left out. The one copy of ∂(x0, w)/∂θ that the margin's
+    linearization and the gradient descent inside a family both use (no simulation).
+    """
+    width = np.maximum(par.upper - par.lower, 1e-12)
+    out = []
+    for m in range(len(theta)):
+        h = rel * width[m]
+        tp, tm = theta.copy(), theta.copy()
+        tp[m] = min(tp[m] + h, par.upper[m])
+        tm[m] = max(tm[m] - h, par.lower[m])
+        if tp[m] == tm[m]:
+            continue
+        x_p, w_p = par.signals(tp)
+        x_m, w_m = par.signals(tm)
+        out.append((m, x_p - x_m, w_p - w_m, float(tp[m] - tm[m])))
+    return out
 
 
 def _shape_from_mapping(d: Mapping[str, Any]) -> ControlPoints:

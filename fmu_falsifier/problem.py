@@ -15,17 +15,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from .errors import FalsifierError, FmuError
-from .signals import InitialSpace, InputSpace
+from .fmu.protocol import System
+from .fmu.sampled import simulate_sampled
+from .signals import Candidate, InitialSpace, InputSpace
 from .stl import Formula, Robustness, check_signals, horizon, parse, robustness
 from .trace import Trace
-
-if TYPE_CHECKING:
-    from .fmu import FmuSystem
 
 
 def _first_non_finite(trace: Trace) -> tuple[str, float] | None:
@@ -65,16 +64,6 @@ class SimulationOptions:
 TIGHT = SimulationOptions(solver="cvode", rtol=1e-12, atol=1e-14)
 
 
-@dataclass(frozen=True, eq=False)
-class Candidate:
-    """Searchable start values ``x0`` (ordered as the initial space) and inputs ``w[nw, n]``."""
-
-    x0: np.ndarray
-    w: np.ndarray
-    params: np.ndarray | None = None  # the sampler's parameter vector, when it made this candidate
-    origin: str = ""
-
-
 @dataclass(eq=False)
 class Evaluation:
     """One simulated candidate: its robustness (NaN when the simulation failed)."""
@@ -101,7 +90,7 @@ class Evaluation:
 class Problem:
     """Everything a search needs; immutable and cheap to pass to worker processes' factories."""
 
-    system: FmuSystem
+    system: System
     requirement: Requirement
     inputs: InputSpace
     initial: InitialSpace = field(default_factory=InitialSpace)
@@ -135,11 +124,9 @@ class Problem:
         """Simulate one candidate; ``linearize`` = ``"grid"`` takes the Jacobians at every
         ``stride``-th grid point (and the last) during the run (continuous adjoint), ``"stages"``
         at every RK4 stage (discrete adjoint), ``"sampled"`` also through the discrete states'
-        updates (:mod:`fmu_falsifier.sampled`)."""
+        updates (:mod:`fmu_falsifier.fmu.sampled`)."""
         opts = options or self.options
-        if linearize == "sampled":  # discrete controller states too (fmu_falsifier.sampled)
-            from .sampled import simulate_sampled
-
+        if linearize == "sampled":  # discrete controller states too (fmu_falsifier.fmu.sampled)
             if opts.solver != "rk4":
                 raise FalsifierError("linearize='sampled' differentiates the fixed-step RK4 simulation; "
                                      f"the problem's solver is {opts.solver!r}")

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -109,3 +110,20 @@ class InitialSpace:
 
     def as_dict(self, x0: np.ndarray) -> dict[str, float]:
         return {n: float(v) for n, v in zip(self.names, x0, strict=True)}
+
+
+@dataclass(frozen=True, eq=False)
+class Candidate:
+    """Searchable start values ``x0`` (ordered as the initial space) and inputs ``w[nw, n]``."""
+
+    x0: np.ndarray
+    w: np.ndarray
+    params: np.ndarray | None = None  # the sampler's parameter vector, when it made this candidate
+    origin: str = ""
+
+
+class SearchSpace(Protocol):
+    """What a search space offers (a :class:`~fmu_falsifier.problem.Problem` is one): its boxes."""
+
+    inputs: InputSpace
+    initial: InitialSpace

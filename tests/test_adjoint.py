@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from fmu_falsifier.fmu import FmuSystem
-from fmu_falsifier.gradcheck import check_gradient
+from fmu_falsifier.gradients.check import check_gradient
 from fmu_falsifier.problem import Candidate, Problem, Requirement
 from fmu_falsifier.signals import InitialSpace, InputRange, InputSpace
 

@@ -20,24 +20,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fmu_falsifier.adjoint import gradient
 from fmu_falsifier.budget import Budget
 from fmu_falsifier.errors import FmuError
 from fmu_falsifier.fmu import FmuSystem
-from fmu_falsifier.gradcheck import _fixed_cost
+from fmu_falsifier.fmu.sampled import DiscreteStructure, discrete_states, infer_structure, simulate_sampled
+from fmu_falsifier.gradients import gradient
+from fmu_falsifier.gradients.check import check_sampled_gradient as check_gradient
+from fmu_falsifier.gradients.check import fixed_cost
+from fmu_falsifier.gradients.sampled import sampled_gradient
 from fmu_falsifier.problem import Candidate, Problem, Requirement
-from fmu_falsifier.sampled import (
-    DiscreteStructure,
-    FamilyDescent,
-    FamilyRandom,
-    PiecewiseConstant,
-    check_gradient,
-    discrete_states,
-    infer_structure,
-    sampled_gradient,
-    simulate_sampled,
-)
 from fmu_falsifier.search.base import falsify
+from fmu_falsifier.search.family import FamilyDescent, FamilyRandom, PiecewiseConstant
 from fmu_falsifier.search.gradient import GradientDescent
 from fmu_falsifier.signals import InputRange, InputSpace
 from fmu_falsifier.stl import parse, robustness
@@ -82,8 +75,8 @@ def fd_component(problem: Problem, w: np.ndarray, rob, j: int, h: float) -> floa
     wp[0, j] += h
     wm[0, j] -= h
     k = rob.critical_index
-    fp = _fixed_cost(problem, Candidate(np.zeros(0), wp), rob, "robustness", k)
-    fm = _fixed_cost(problem, Candidate(np.zeros(0), wm), rob, "robustness", k)
+    fp = fixed_cost(problem, Candidate(np.zeros(0), wp), rob, "robustness", k)
+    fm = fixed_cost(problem, Candidate(np.zeros(0), wm), rob, "robustness", k)
     return (fp - fm) / (wp[0, j] - wm[0, j])
 
 
@@ -293,7 +286,7 @@ def test_auto_mode_picks_the_sampled_gradient_for_discrete_states(maglev, fmu_pa
 def test_auto_mode_holds_unsettable_discrete_states_frozen(fmu_path):
     import warnings
 
-    from fmu_falsifier.sampled import NOT_SETTABLE, sampled_unavailable
+    from fmu_falsifier.gradient_modes import NOT_SETTABLE, sampled_unavailable
 
     sc = FmuSystem(fmu_path("SteamCondenser"))   # Pref: a set point changed by a time event, not settable
     try:
@@ -308,7 +301,6 @@ def test_auto_mode_holds_unsettable_discrete_states_frozen(fmu_path):
 
 
 def test_lazy_gradient_of_a_plain_evaluation_equals_the_full_sweep(maglev):
-    from fmu_falsifier.sampled import linearized_gradient
     from fmu_falsifier.search.base import SearchContext
 
     problem = maglev_problem(maglev, SHORT, 4.0)
@@ -316,9 +308,9 @@ def test_lazy_gradient_of_a_plain_evaluation_equals_the_full_sweep(maglev):
     ctx = SearchContext(problem, Budget(max_simulations=5), seed=0, confirm=False)
     ev = problem.evaluate(cand)  # plain: no probes
     assert "sampled" not in ev.trace.info
-    lazy = linearized_gradient(ctx, ev, structure={"derivatives": ["i_held"],
-                                                   "update": ["yn_last", "un_last", "un_prev"],
-                                                   "outputs": ["i_held"]})
+    lazy = ctx.gradient(ev, structure={"derivatives": ["i_held"],
+                                       "update": ["yn_last", "un_last", "un_prev"],
+                                       "outputs": ["i_held"]})
     full = problem.simulate(cand, linearize="sampled")
     exact = sampled_gradient(full, ev.robustness, scaled=True)
     assert ctx.counters.linearizations == 1 and ctx.counters.simulations == 0

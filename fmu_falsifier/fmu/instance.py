@@ -11,6 +11,7 @@ import collections
 import ctypes
 import itertools
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -100,7 +101,10 @@ class Instance:
         except Exception as exc:
             raise FmuError(f"cannot instantiate: {exc}", fmu=name, function="fmi2Instantiate") from None
         self.c = self.fmu.component
-        self._f = self.fmu._functions
+        #: The FMI 2.0 C functions by name: the ctypes function objects of fmpy's loaded library,
+        #: with the argument types fmpy gave them (``fmu.dll`` caches each one).
+        self.functions: dict[str, Any] = {name: getattr(self.fmu.dll, name)
+                                          for name in dir(type(self.fmu)) if name.startswith("fmi2")}
         self.initialized = False
         self.fatal = False
 
@@ -118,7 +122,7 @@ class Instance:
         return "the FMU reported a failure" + (f"; its log says: {self.log[-1]}" if self.log else "")
 
     def call(self, function: str, *args) -> None:
-        self.check(function, self._f[function](self.c, *args))
+        self.check(function, self.functions[function](self.c, *args))
 
     def lifecycle(self, method: str, *args):
         """Call one of fmpy's convenience wrappers, turning its exception into ours."""

@@ -64,7 +64,7 @@ class MeLoop:
 
     def __init__(self, system, inst, buf) -> None:
         self.sys, self.inst, self.buf = system, inst, buf
-        f = inst._f
+        f = inst.functions
         c = inst.c
         self._setTime, self._setX = f["fmi2SetTime"], f["fmi2SetContinuousStates"]
         self._getDx, self._setReal = f["fmi2GetDerivatives"], f["fmi2SetReal"]
@@ -175,7 +175,7 @@ class MeLoop:
             inst.check("fmi2SetContinuousStates", self._setX(self.c, buf.x, buf.nx))
 
     def _handle_event(self, t, x, res, stages, k, cvode):
-        x_new, next_event, changed = self.sys._event(self.inst, self.buf, t, x)
+        x_new, next_event, changed = self.sys.event_update(self.inst, self.buf, t, x)
         if _due(next_event, t):
             # FMI 2.0 requires nextEventTime > time after the event iteration; an FMU that reports
             # the current time again would loop forever, so a non-future event time is ignored
@@ -251,7 +251,7 @@ class _Cvode:
 
         self.loop = loop
         inst, buf = loop.inst, loop.buf
-        f, c = inst._f, inst.c
+        f, c = inst.functions, inst.c
         nominals = np.asarray(loop.sys.state_scale, dtype=float)
         atol_over_rtol = req.atol / req.rtol
 
@@ -308,7 +308,7 @@ def run_cs(system, inst, buf, req: RunRequest, state_vr) -> RunResult:
     n = len(times)
     X = np.full((len(state_vr), n), np.nan)
     Y = np.empty((buf.ny, n))
-    f, c = inst._f, inst.c
+    f, c = inst.functions, inst.c
     svr = (ctypes.c_uint * max(len(state_vr), 1))(*state_vr)
     sval = (ctypes.c_double * max(len(state_vr), 1))()
     for k in range(n):

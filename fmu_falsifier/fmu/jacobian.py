@@ -18,7 +18,7 @@ FD_REL_STEP = 6e-6  # ~ cbrt(machine epsilon): the optimum for central differenc
 
 def set_point(inst, buf, t: float, x: np.ndarray, u: np.ndarray) -> None:
     """Put the instance at (t, x, u) in continuous-time mode."""
-    f, c = inst._f, inst.c
+    f, c = inst.functions, inst.c
     inst.time = t
     inst.check("fmi2SetTime", f["fmi2SetTime"](c, ctypes.c_double(t)))
     if buf.nu:
@@ -69,7 +69,7 @@ class Coloring:
 
 def directional(inst, buf, coloring: Coloring | None = None) -> np.ndarray:
     """``[[A, B], [C, D]]`` at the instance's current point, by directional derivatives."""
-    f, c = inst._f["fmi2GetDirectionalDerivative"], inst.c
+    f, c = inst.functions["fmi2GetDirectionalDerivative"], inst.c
     nk, nunk = buf.nx + buf.nu, buf.nx + buf.ny
     if coloring is not None:
         out = np.zeros((nunk, nk))
@@ -90,7 +90,7 @@ def directional(inst, buf, coloring: Coloring | None = None) -> np.ndarray:
 
 
 def _evaluate(inst, buf) -> np.ndarray:
-    f, c = inst._f, inst.c
+    f, c = inst.functions, inst.c
     if buf.nx:
         inst.check("fmi2GetDerivatives", f["fmi2GetDerivatives"](c, buf.dx, buf.nx))
     if buf.ny:

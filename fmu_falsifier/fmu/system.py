@@ -25,6 +25,7 @@ from .archive import open_archive
 from .instance import Buffers, Instance
 from .integrate import MeLoop, RunRequest, run_cs
 from .linearization import Linearization
+from .protocol import VariableNames
 from .variables import read_structure, read_variables
 
 SOLVERS = ("rk4", "cvode")
@@ -42,8 +43,13 @@ class Capabilities:
         return dict(self.__dict__)
 
 
-class FmuSystem:
-    """An FMU as a closed-loop system: named inputs, outputs, states and start values."""
+class FmuSystem(VariableNames):
+    """An FMU as a closed-loop system: named inputs, outputs, states and start values.
+
+    Satisfies :class:`~fmu_falsifier.fmu.protocol.InProcessSystem` (``in_process`` is true).
+    """
+
+    in_process = True
 
     def __init__(self, path: str | Path, *, interface: str = "auto", instance_name: str | None = None,
                  sparse_jacobians: bool = True) -> None:
@@ -104,30 +110,6 @@ class FmuSystem:
         col = jacobian.Coloring(pattern, s.state_vr + s.input_vr)
         return col if len(col.groups) < len(knowns) else None
 
-    # -- names -------------------------------------------------------------------------------
-    @property
-    def input_names(self) -> tuple[str, ...]:
-        return self.structure.inputs
-
-    @property
-    def output_names(self) -> tuple[str, ...]:
-        return self.structure.outputs
-
-    @property
-    def state_names(self) -> tuple[str, ...]:
-        return self.structure.states
-
-    @property
-    def parameter_names(self) -> tuple[str, ...]:
-        return self.structure.parameters
-
-    @property
-    def variable_names(self) -> tuple[str, ...]:
-        return tuple(self.variables)
-
-    def start_value(self, name: str) -> float | None:
-        return self.variables[name].start
-
     def close(self) -> None:
         if self._inst is not None:
             self._inst.free()
@@ -145,7 +127,9 @@ class FmuSystem:
                 f"inputs={list(self.input_names)}, outputs={list(self.output_names)})")
 
     # -- lifecycle -----------------------------------------------------------------------------
-    def _instance(self) -> Instance:
+    @property
+    def instance(self) -> Instance:
+        """The live instance, created on first use (and again after an ``fmi2Fatal``)."""
         if self._inst is not None and self._inst.fatal:
             self._inst.free()
             self._inst, self._used = None, False
@@ -153,9 +137,16 @@ class FmuSystem:
             self._inst = Instance(self.archive, self.interface, self._instance_name)
         return self._inst
 
-    def _initialize(self, t0: float, t1: float, start: Mapping[str, float], u0: np.ndarray,
-                    tolerance: float | None) -> tuple[np.ndarray, float | None]:
-        inst = self._instance()
+    @property
+    def buffers(self) -> Buffers:
+        """The pre-allocated ctypes buffers and value references of the hot loops."""
+        return self._buf
+
+    def initialize(self, t0: float, t1: float, start: Mapping[str, float], u0: np.ndarray,
+                   tolerance: float | None) -> tuple[np.ndarray, float | None]:
+        """Reset (after the first run), set ``start`` and ``u0``, initialize; the instance is left in
+        continuous-time mode (ME) at ``t0``. Returns ``x0`` and the next time event (ME)."""
+        inst = self.instance
         if self._used:
             inst.lifecycle("reset")
         self._used = True
@@ -200,7 +191,9 @@ class FmuSystem:
             inst.call("fmi2GetContinuousStates", buf.x, buf.nx)
         return buf.x_np.copy(), next_event, changed
 
-    def _event(self, inst: Instance, buf, t: float, x: np.ndarray):
+    def event_update(self, inst: Instance, buf, t: float, x: np.ndarray):
+        """The event at ``t`` (event mode, event iteration, back to continuous-time mode):
+        ``(x after it, next time event, whether values changed)``."""
         inst.lifecycle("enterEventMode")
         x_new, next_event, changed = self._event_iteration(inst)
         inst.lifecycle("enterContinuousTimeMode")
@@ -250,15 +243,15 @@ class FmuSystem:
             raise ValueError(f"solver {solver!r}: expected one of {', '.join(SOLVERS)}")
         w = self.input_matrix(inputs, times)
         start = dict(start or {})
-        method = self._jac_method(jacobian_method)
+        method = self.choose_jacobian_method(jacobian_method)
         jac_mask = None
         if jacobians_at is not None:
             jac_mask = np.zeros(len(times), bool)
             jac_mask[np.asarray(jacobians_at, int)] = True
         req = RunRequest(times, w, solver, rtol, atol, substeps, jac_mask, record_stages, method)
-        x0, next_event = self._initialize(float(times[0]), float(times[-1]), start, w[:, 0],
+        x0, next_event = self.initialize(float(times[0]), float(times[-1]), start, w[:, 0],
                                           rtol if solver == "cvode" else None)
-        inst = self._instance()
+        inst = self.instance
         if self.interface == "cs":
             if record_stages or jac_mask is not None:
                 raise FmuError("co-simulation FMUs cannot be linearized along a trajectory by the "
@@ -277,7 +270,8 @@ class FmuSystem:
         return tuple(vr for vr in self.structure.state_vr)
 
     # -- linearization ---------------------------------------------------------------------------
-    def _jac_method(self, method: str) -> str:
+    def choose_jacobian_method(self, method: str) -> str:
+        """``method`` with ``"auto"`` made concrete (directional derivatives when the FMU has them)."""
         if method == "auto":
             return "directional" if self.capabilities.directional_derivatives else "fd"
         if method not in ("directional", "fd"):
@@ -295,7 +289,7 @@ class FmuSystem:
         """
         idx = np.arange(len(trace.times)) if times is None else \
             np.array([self._grid_index(trace, t) for t in times], dtype=int)
-        m = self._jac_method(method)
+        m = self.choose_jacobian_method(method)
         if self.interface == "cs":
             raise FmuError("co-simulation FMUs cannot be linearized by the harness (states cannot be set "
                            "through FMI 2.0 co-simulation); open it with interface='me'", fmu=self.name)

@@ -17,14 +17,17 @@ from __future__ import annotations
 import abc
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from ..budget import Budget, Counters
-from ..errors import BudgetExhausted, Falsified
+from ..errors import BudgetExhausted, Falsified, FmuError
+from ..fmu.sampled import DiscreteStructure, simulate_sampled
+from ..gradients import Gradient, gradient
+from ..gradients.sampled import sampled_gradient
 from ..problem import Candidate, Evaluation, Problem
 
 
@@ -39,7 +42,7 @@ class HistoryEntry:
 
 
 class SearchContext:
-    """What a running strategy sees: evaluate, linearize-and-differentiate, the RNG, the best."""
+    """What a running strategy sees: evaluate, differentiate (:meth:`gradient`), the RNG, the best."""
 
     def __init__(self, problem: Problem, budget: Budget, seed: int | None,
                  callback: Callable[[Evaluation], None] | None = None, confirm: bool = True) -> None:
@@ -97,6 +100,48 @@ class SearchContext:
     def check(self) -> None:
         """Raise if the budget is spent (for strategies doing work between evaluations)."""
         self.counters.check()
+
+    # -- differentiation ----------------------------------------------------------------------
+    def gradient(self, ev: Evaluation, *, mode: str = "sampled", cost: str = "robustness",
+                 memory: float | None = None, structure: DiscreteStructure | Mapping | None = None,
+                 initial: bool = True) -> Gradient:
+        """The gradient at an evaluated (plainly simulated) candidate, by one more run with the probes.
+
+        A search that simulates its candidates plainly and differentiates only the accepted ones
+        calls this: the re-run (counted as a linearization, not a simulation) is checked to repeat the
+        evaluated trajectory bit for bit. ``mode="sampled"`` simulates only up to t* and probes only
+        where the sweep goes (back to t* - ``memory``, or to t_0); ``"discrete"`` records the stage
+        Jacobians (frozen z). ``initial``: also differentiate with respect to the searched start values.
+        """
+        problem = self.problem
+        self.check()
+        if isinstance(structure, Mapping):  # from a spec: {derivatives = [...], update = [...], outputs = [...]}
+            structure = DiscreteStructure(**{k: tuple(v) for k, v in structure.items()})
+        inits = problem.initial.names if initial else ()
+        if mode == "sampled":
+            ks = int(ev.robustness.critical_index)
+            times = problem.times[: max(ks, 1) + 1]
+            lo = 0 if memory is None else int(np.searchsorted(times, times[ks] - memory - 1e-12))
+            if inits:
+                lo = 0  # the start values act through the whole sweep
+            inputs = dict(zip(problem.inputs.names, ev.candidate.w[:, : len(times)], strict=True))
+            tr = simulate_sampled(problem.system, inputs, times, start=problem.start_values(ev.candidate),
+                                  substeps=problem.options.substeps, initial_states=inits, structure=structure,
+                                  window=(lo, ks))
+        else:
+            tr = problem.simulate(ev.candidate, linearize="stages")
+        self.counters.linearizations += 1
+        if not np.array_equal(tr.outputs, ev.trace.outputs[:, : tr.outputs.shape[1]]):
+            raise FmuError("the linearizing re-simulation differs from the evaluated one "
+                           "(the FMU is not deterministic)", fmu=getattr(problem.system, "name", None))
+        if mode == "sampled":
+            g = sampled_gradient(tr, ev.robustness, cost=cost, initial_states=inits, memory=None if inits else memory,
+                                 scaled=True)
+            dw = np.zeros_like(ev.candidate.w)
+            dw[:, : g.dw.shape[1]] = g.dw
+            dx0 = g.dx0 if inits else np.zeros(0)
+            return Gradient(g.cost, dx0, dw, g.mode, g.cost_kind, g.critical_index)
+        return gradient(tr, ev.robustness, mode=mode, cost=cost, initial_states=inits)
 
     def stagnation_tracker(self, patience: int) -> StagnationTracker:
         return StagnationTracker(patience)

@@ -4,7 +4,7 @@
 >>> result = falsify(problem, search=gd, budget=Budget(max_simulations=100))   # doctest: +SKIP
 
 Each iteration simulates the current candidate with the Jacobians taken in the loop, computes
-the adjoint gradient (:mod:`fmu_falsifier.adjoint`) of the cost at the critical time t*, and
+the adjoint gradient (:mod:`fmu_falsifier.gradients`) of the cost at the critical time t*, and
 steps the initial state and every input sample against it, projected into their boxes (InBox).
 The step ``h`` (a fraction of each box's width) grows by ``c`` after an improvement of the
 robustness and shrinks by ``c`` otherwise, as in the paper; the stop conditions are the
@@ -16,39 +16,23 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from ..adjoint import COSTS, MODES, Gradient, gradient
+from ..gradient_modes import auto_mode
+from ..gradients import COSTS, MODES, Gradient, gradient
+from ..margin import linearized_worst_case
+from ..parameterization import Parameterization, as_scheme, bind, parameter_differences
 from ..problem import Candidate, Evaluation
 from .base import SearchContext, Strategy
 
+__all__ = ["GradientDescent", "auto_mode"]
 
-def auto_mode(problem) -> str:
-    """What ``GradientDescent(mode="auto")`` uses on ``problem``: ``"sampled"`` when its FMU has
-    discrete states and the gradient through their updates can be had
-    (:func:`fmu_falsifier.sampled.sampled_unavailable`), else ``"discrete"``: the discrete states
-    are held frozen between their events, which is exact when they do not depend on the inputs or
-    states. A warning says so when the user could change it (solver, isolation, FMU state); an FMU
-    that does not let its discrete states be set leaves no choice, and gets no warning."""
-    from ..sampled import NOT_SETTABLE, discrete_states, sampled_unavailable
-
-    names, _ = discrete_states(problem.system)
-    if not names:
-        return "discrete"
-    why = sampled_unavailable(problem)
-    if why is None:
-        return "sampled"
-    if why == NOT_SETTABLE:  # nothing the user can change (e.g. a set point switched by a time event)
-        return "discrete"
-    warnings.warn(f"{getattr(problem.system, 'name', 'the FMU')} has discrete states ({', '.join(names)}) but "
-                  f"the gradient through their updates is not available ({why}): the local search holds "
-                  "them frozen between their events (exact when they do not depend on the inputs or states)",
-                  stacklevel=3)
-    return "discrete"
+#: ``propose(candidate, gradient, h)``: the next candidate and how far it moved (box units), or None.
+Propose = Callable[[Candidate, Any, float], "tuple[Candidate, float] | None"]
 
 
 @dataclass(frozen=True)
@@ -57,7 +41,7 @@ class GradientDescent(Strategy):
 
     ``mode``: ``"discrete"`` (exact gradient of the RK4 simulation), ``"continuous"`` (the
     paper's interpolated costate, with Jacobians every ``stride`` grid points), ``"sampled"``
-    (``"discrete"`` plus the FMU's discrete controller states, :mod:`fmu_falsifier.sampled`) or
+    (``"discrete"`` plus the FMU's discrete controller states, :mod:`fmu_falsifier.gradients.sampled`) or
     ``"auto"`` (the default): ``"sampled"`` when the FMU has discrete states — a sampled-data
     controller, whose input reaches the plant only through its updates, so that the frozen
     ``"discrete"`` gradient misses it — and ``"discrete"`` otherwise.
@@ -80,9 +64,9 @@ class GradientDescent(Strategy):
 
     In ``"sampled"`` mode candidates are simulated plainly and only accepted ones are
     differentiated, by one more run with the probes, up to t* only
-    (:func:`fmu_falsifier.sampled.linearized_gradient`; a linearization, not a simulation):
+    (:meth:`fmu_falsifier.search.base.SearchContext.gradient`; a linearization, not a simulation):
     the probes cost several plain runs. ``memory`` (seconds) truncates that sweep before t*,
-    ``structure`` (a :class:`~fmu_falsifier.sampled.DiscreteStructure`) declares which discrete
+    ``structure`` (a :class:`~fmu_falsifier.fmu.sampled.DiscreteStructure`) declares which discrete
     states each part reads (fewer probes).
     """
 
@@ -147,20 +131,34 @@ class GradientDescent(Strategy):
         best = self._jump(ctx, start) if lin == "stages" else start
         grad = self._gradient_at(ctx, best)
         mover = _Family(self._bound(problem)) if self.parameterization is not None else _FreeForm(problem)
+        return self.step_controlled(ctx, best, grad, lambda cand, g, h: mover.step(self, cand, g, h),
+                                    lambda ev: self._gradient_at(ctx, ev),
+                                    linearize=None if lazy else self.linearize)
+
+    def step_controlled(self, ctx: SearchContext, best: Evaluation, grad: Any, propose: Propose,
+                        differentiate: Callable[[Evaluation], Any], linearize: str | None = None) -> Evaluation:
+        """Algorithm 1's step-size control, from ``best`` (evaluated) and its gradient ``grad``.
+
+        ``propose(candidate, grad, h)`` steps against the gradient by ``h``; an improvement is
+        accepted, differentiated (``differentiate``) and grows ``h`` by ``c``, anything else shrinks
+        it by ``c``. Stops after ``max_iterations`` proposals, when a step moves less than
+        ``min_step``, when ``propose`` has none, or after ``patience`` accepted steps in a row that
+        improved by less than ``min_change``. Returns the best evaluation reached.
+        """
         h = self.h0
         stalls = 0
         for _ in range(self.max_iterations):
-            step = mover.step(self, best.candidate, grad, h)
+            step = propose(best.candidate, grad, h)
             if step is None:
                 break
             cand, moved = step
             if moved < self.min_step:
                 break
-            ev = ctx.evaluate(cand, linearize=None if lazy else self.linearize, stride=self.stride)
+            ev = ctx.evaluate(cand, linearize=linearize, stride=self.stride)
             if not ev.failed and ev.value < best.value and ev.robustness.critical_index is not None:
                 improvement = best.value - ev.value
                 best = ev
-                grad = self._gradient_at(ctx, best)
+                grad = differentiate(best)
                 h *= self.c
                 stalls = stalls + 1 if improvement < self.min_change else 0
                 if stalls >= self.patience:
@@ -171,21 +169,15 @@ class GradientDescent(Strategy):
 
     def _gradient_at(self, ctx: SearchContext, ev: Evaluation) -> Gradient:
         if self.mode == "sampled":
-            from ..sampled import linearized_gradient
-
-            return linearized_gradient(ctx, ev, cost=self.cost, memory=self.memory, structure=self.structure)
+            return ctx.gradient(ev, cost=self.cost, memory=self.memory, structure=self.structure)
         return self._gradient(ev, ctx.problem.initial.names)
 
     def _bound(self, problem):
-        from ..parameterization import Parameterization, as_scheme, bind
-
         par = self.parameterization
         return par if isinstance(par, Parameterization) else bind(as_scheme(par), problem)
 
     def _jump(self, ctx: SearchContext, best: Evaluation) -> Evaluation:
         """Successive worst-vertex jumps while they improve (``vertex_jumps`` at most)."""
-        from ..margin import linearized_worst_case
-
         for _ in range(self.vertex_jumps):
             par = self._bound(ctx.problem) if self.parameterization is not None else None
             lw = linearized_worst_case(ctx.problem, best.candidate, best.trace, parameterization=par)
@@ -199,7 +191,7 @@ class GradientDescent(Strategy):
         return gradient(ev.trace, ev.robustness, mode=self.mode, cost=self.cost,
                         initial_states=initial_names)
 
-    def _direction(self, grad: Gradient, w_width: np.ndarray, x_width: np.ndarray, times: np.ndarray):
+    def direction(self, grad: Gradient, w_width: np.ndarray, x_width: np.ndarray, times: np.ndarray):
         """The descent direction: normalized so that its largest component, in box-width units, is
         one width (``normalize``); else the paper's raw δx0 = λ(0), δw(t) = B(t)ᵀλ(t)."""
         if not self.normalize:
@@ -215,7 +207,6 @@ class GradientDescent(Strategy):
         return gw / scale * w_width, gx / scale * x_width
 
 
-
 class _FreeForm:
     """Steps on the whole input signal on the grid (the paper's variable) and x0."""
 
@@ -226,7 +217,7 @@ class _FreeForm:
 
     def step(self, gd: GradientDescent, cand: Candidate, grad: Gradient, h: float):
         p = self.problem
-        dw, dx = gd._direction(grad, self.w_width, self.x_width, p.times)
+        dw, dx = gd.direction(grad, self.w_width, self.x_width, p.times)
         if dw is None:
             return None
         new = Candidate(p.initial.project(cand.x0 - h * dx), p.inputs.project(cand.w - h * dw), origin=gd.name)
@@ -246,16 +237,8 @@ class _Family:
         par = self.par
         theta = cand.params if cand.params is not None else par.nominal()
         g = np.zeros(len(theta))
-        for m in range(len(theta)):
-            d = 1e-6 * self.width[m]
-            tp, tm = theta.copy(), theta.copy()
-            tp[m] = min(tp[m] + d, par.upper[m])
-            tm[m] = max(tm[m] - d, par.lower[m])
-            if tp[m] == tm[m]:
-                continue
-            x_p, w_p = par.signals(tp)
-            x_m, w_m = par.signals(tm)
-            g[m] = (np.sum(grad.dw * (w_p - w_m)) + np.sum(grad.dx0 * (x_p - x_m))) / (tp[m] - tm[m])
+        for m, dx, dw, dtheta in parameter_differences(par, theta):
+            g[m] = (np.sum(grad.dw * dw) + np.sum(grad.dx0 * dx)) / dtheta
         gn = g * self.width
         scale = np.abs(gn).max(initial=0.0)
         if not math.isfinite(scale) or scale == 0.0:

@@ -1,17 +1,18 @@
-"""Exact gradients through sampled-data controllers: discrete states, held outputs, sample events.
+"""Sampled-data probing: the plain RK4 simulation plus what the gradient through discrete states needs.
 
 A neural controller that runs at a sample rate is, in an FMU, a set of *discrete states* ``z``
 (Real variables with ``causality="local"``, ``variability="discrete"``) updated at time events
-and held in between. The plain adjoint (:mod:`fmu_falsifier.adjoint`) sees only the continuous
+and held in between. The plain adjoint (:mod:`fmu_falsifier.gradients.adjoint`) sees only the continuous
 states: it differentiates the RK4 steps at frozen ``z``, so it misses the controller entirely
 (for Maglev, where ``Ref`` reaches the plant only through the controller, its input gradient is
-zero). This module differentiates the sampled simulation *as the harness computes it*: the
-grid step map
+zero). This module records, along the sampled simulation *as the harness computes it*, the blocks
+that differentiate its grid step map
 
     x⁻_{k+1} = R_k(x_k, z_k, w_k)                         (RK4 on [t_k, t_{k+1}], z and w held)
     (x_{k+1}, z_{k+1}) = E_{k+1}(x⁻_{k+1}, z_k, w_{k+1})   (the event update at t_{k+1}, if any)
 
-linearized per step, and the costate jumps at every sample instant through ``∂E/∂(x, z, u)``.
+linearized per step (the costate sweep that jumps at every sample instant through ``∂E/∂(x, z, u)``
+is :func:`fmu_falsifier.gradients.sampled.sampled_gradient`).
 
 Where each block comes from (FMI calls only; the instance is the harness's own ME instance, and
 every probe is undone by ``fmi2SetFMUstate`` so the simulation is bit-for-bit the plain one):
@@ -50,34 +51,23 @@ the backward sweep to the last ``memory`` seconds before t* (a local, not exact,
 searches that want the short-range effect only.
 
 >>> tr = simulate_sampled(system, {"Ref": ref}, times)                      # doctest: +SKIP
->>> g = sampled_gradient(tr, robustness(formula, tr))                       # doctest: +SKIP
+>>> tr.info["sampled"].jump.shape                                          # doctest: +SKIP
 """
 
 from __future__ import annotations
 
 import ctypes
 import time as _time
-import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from types import SimpleNamespace
 
 import numpy as np
 
-from .adjoint import Gradient, _rk4_step_jacobians, _terminal, terminal_sensitivity
-from .adjoint import gradient as adjoint_gradient
-from .errors import FmuError
-from .fmu.integrate import MeLoop, RunRequest
-from .problem import Candidate, Evaluation, Problem
-from .search.base import SearchContext, Strategy
-from .search.gradient import GradientDescent
-from .stl import Robustness
-from .trace import Trace
+from ..errors import FmuError
+from ..trace import Trace
+from .integrate import MeLoop, RunRequest
 
 FD_STEP = 1e-8
-#: :func:`sampled_unavailable`'s answer for an FMU that refuses to set its discrete states.
-NOT_SETTABLE = ("its discrete states cannot be set in event mode, which the sampled gradient needs "
-                "(an extension of FMI 2.0)")
 
 
 def discrete_states(system) -> tuple[tuple[str, ...], tuple[int, ...]]:
@@ -85,35 +75,6 @@ def discrete_states(system) -> tuple[tuple[str, ...], tuple[int, ...]]:
     zs = [v for v in system.variables.values()
           if v.type == "Real" and v.causality == "local" and v.variability == "discrete"]
     return tuple(v.name for v in zs), tuple(v.value_reference for v in zs)
-
-
-def sampled_unavailable(problem: Problem) -> str | None:
-    """Why the sampled gradient cannot be had on ``problem`` (``None``: it can).
-
-    It needs fixed-step RK4, an in-process model-exchange instance with FMU state, and discrete
-    states that can be set in event mode. The last is not FMI 2.0 and is only known by trying:
-    one probed simulation over the first grid interval, whose verdict is kept on the system.
-    """
-    system = problem.system
-    if problem.options.solver != "rk4":
-        return f"the search simulates with {problem.options.solver!r}, not RK4"
-    if not hasattr(system, "_instance") or getattr(system, "interface", "me") != "me":
-        return "the FMU is not an in-process model-exchange instance (isolated or co-simulation)"
-    if not system.capabilities.fmu_state:
-        return "the FMU cannot get and set its state"
-    cached = getattr(system, "_sampled_unavailable", ...)
-    if cached is not ...:
-        return cached
-    cand = problem.nominal()
-    inputs = dict(zip(problem.inputs.names, cand.w[:, :2], strict=True))
-    try:
-        simulate_sampled(system, inputs, problem.times[:2], start=problem.start_values(cand))
-        why = None
-    except FmuError as exc:
-        refused = exc.function == "fmi2SetReal"
-        why = NOT_SETTABLE if refused else f"probing its discrete states failed: {exc}"
-    system._sampled_unavailable = why
-    return why
 
 
 @dataclass
@@ -212,7 +173,7 @@ class SampledLoop(MeLoop):
         self._one = (ctypes.c_uint * 1)()
         self._val = (ctypes.c_double * 1)()
         self._info = fmi2EventInfo()
-        f = inst._f
+        f = inst.functions
         self._getState, self._setState = f["fmi2GetFMUstate"], f["fmi2SetFMUstate"]
         self._enter, self._nds = f["fmi2EnterEventMode"], f["fmi2NewDiscreteStates"]
         self._getX = f["fmi2GetContinuousStates"]
@@ -420,21 +381,21 @@ class SampledLoop(MeLoop):
         if not self._cz_done[n - 1] and self._wants_cz(n - 1):
             self._output_z_jacobian(n - 1)
         if self.p.state.value:
-            self.inst._f["fmi2FreeFMUstate"](self.c, ctypes.byref(self.p.state))
+            self.inst.functions["fmi2FreeFMUstate"](self.c, ctypes.byref(self.p.state))
         if self.p.post.value:
-            self.inst._f["fmi2FreeFMUstate"](self.c, ctypes.byref(self.p.post))
+            self.inst.functions["fmi2FreeFMUstate"](self.c, ctypes.byref(self.p.post))
 
 
 def _initial_sensitivity(system, times: np.ndarray, w: np.ndarray, start: dict[str, float],
                          init_names: tuple[str, ...], zvr: Sequence[int]) -> np.ndarray:
     """∂(x_0, z_0)/∂(w_0, start values of ``init_names``) by central differences over initializations."""
-    inst = system._instance()
+    inst = system.instance
     nu = w.shape[0]
     cols = []
     t0, t1 = float(times[0]), float(times[-1])
 
     def point(u0: np.ndarray, st: dict[str, float]) -> np.ndarray:
-        x0, _ = system._initialize(t0, t1, st, u0, None)
+        x0, _ = system.initialize(t0, t1, st, u0, None)
         z0 = inst.get_real(list(zvr)) if len(zvr) else np.zeros(0)
         return np.concatenate([x0, z0])
 
@@ -463,7 +424,7 @@ def simulate_sampled(system, inputs: Mapping[str, object] | None, times: Sequenc
                      initial_states: tuple[str, ...] = (), structure: DiscreteStructure | None = None,
                      window: tuple[int, int] | None = None) -> Trace:
     """Simulate with fixed-step RK4 on ``times`` (as ``FmuSystem.simulate(solver="rk4")``) and
-    record what :func:`sampled_gradient` needs in ``trace.info["sampled"]``.
+    record what :func:`~fmu_falsifier.gradients.sampled.sampled_gradient` needs in ``trace.info["sampled"]``.
 
     The trajectory is the plain simulation's, bit for bit (every probe is undone through the FMU
     state). ``trace.stages`` holds the usual stage Jacobians too, so ``mode="discrete"`` (frozen
@@ -473,7 +434,7 @@ def simulate_sampled(system, inputs: Mapping[str, object] | None, times: Sequenc
     probe only what a sweep from grid point ``hi`` (the critical one, known from an earlier plain
     run; ∂y/∂z only there) back to ``lo`` needs; pass ``times[: hi + 1]`` to stop simulating there.
     """
-    if not hasattr(system, "_instance") or getattr(system, "interface", "me") != "me":
+    if not system.in_process or system.interface != "me":
         raise FmuError("the sampled gradient needs an in-process model-exchange FmuSystem "
                        "(it drives the FMU state and event mode itself)", fmu=getattr(system, "name", None))
     if not system.capabilities.fmu_state:
@@ -495,14 +456,14 @@ def simulate_sampled(system, inputs: Mapping[str, object] | None, times: Sequenc
     else:
         init = np.zeros((len(system.state_names) + len(zvr), w.shape[0] + len(state_inits)))
     t_init = _time.perf_counter() - t_start
-    method = system._jac_method("auto")
+    method = system.choose_jacobian_method("auto")
     jac_mask = np.zeros(n, bool)
     jac_mask[n - 1] = True
     m = max(1, int(substeps))
     req = RunRequest(times, w, "rk4", 1e-6, 1e-8, m, jac_mask, True, method)
-    x0, next_event = system._initialize(float(times[0]), float(times[-1]), start, w[:, 0], None)
+    x0, next_event = system.initialize(float(times[0]), float(times[-1]), start, w[:, 0], None)
     columns = (structure or DiscreteStructure()).columns(names)
-    loop = SampledLoop(system, system._instance(), system._buf, zvr, n, m, columns, window)
+    loop = SampledLoop(system, system.instance, system.buffers, zvr, n, m, columns, window)
     res = loop.run(req, x0, next_event)
     loop.finish(n)
     lin = SampledLinearization(names, loop.Z, loop.event, loop.bz, loop.jump, loop.cz, init, state_inits,
@@ -513,284 +474,3 @@ def simulate_sampled(system, inputs: Mapping[str, object] | None, times: Sequenc
     return Trace(times=times, states=res.states, outputs=res.outputs, inputs=w,
                  state_names=system.state_names, output_names=system.output_names,
                  input_names=system.input_names, stages=res.stages, info=info)
-
-
-def step_jacobians(trace: Trace, upto: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """∂x⁻_{k+1}/∂x_k, ∂x⁻_{k+1}/∂w_k and ∂x⁻_{k+1}/∂z_k of the RK4 grid steps k < ``upto``."""
-    lin: SampledLinearization = trace.info["sampled"]
-    st = trace.stages
-    nx, nu = len(trace.state_names), len(trace.input_names)
-    ext = np.concatenate([st.jac[:upto, :, :, :nx, :], lin.bz[:upto]], axis=-1)
-    M, N = _rk4_step_jacobians(SimpleNamespace(substeps=st.substeps, h=st.h[:upto], jac=ext), nx, upto)
-    if upto == 0:
-        return np.zeros((0, nx, nx)), np.zeros((0, nx, nu)), np.zeros((0, nx, len(lin.discrete_names)))
-    return M, N[:, :, :nu], N[:, :, nu:]
-
-
-def sampled_gradient(trace: Trace, rob: Robustness, *, cost: str = "robustness",
-                     initial_states: tuple[str, ...] = (), memory: float | None = None,
-                     scaled: bool = False) -> Gradient:
-    """The adjoint gradient of ``cost`` through the sampled simulation recorded by
-    :func:`simulate_sampled` (``mode="sampled"``).
-
-    Backward from t*: at a grid point with an event, the costate over (x, z) jumps through the
-    update's Jacobian (``λ⁻ = Eᵀλ⁺``, and the input read at the instant gets ``E_uᵀλ⁺``); over a
-    grid interval ``λ_x ← Mᵀλ_x``, ``λ_z ← λ_z + Pᵀλ_x`` (z is held) and ``∂/∂w_k += Nᵀλ_x``; at
-    t_0 the initialization's sensitivity gives ``w_0``'s and the start values' share. ``memory``
-    (seconds): stop the sweep that long before t* (a truncated, local gradient; ``None`` = exact).
-
-    In a sensitive loop the exact gradient can exceed the float range (Maglev: ~1e6 per second
-    of transient before t*). The sweep keeps λ in range by exact power-of-two rescaling; with
-    ``scaled=True`` the result is the gradient times one power of two (its largest entry in
-    [0.5, 1)): the direction, exact even when the magnitudes are not representable. Otherwise the
-    entries beyond the range are ``inf`` (with a warning).
-    """
-    lin: SampledLinearization | None = trace.info.get("sampled")
-    if lin is None or trace.stages is None:
-        raise ValueError("mode 'sampled' needs a trace from simulate_sampled "
-                         "(Problem.simulate(..., linearize='sampled'))")
-    nx, nu = len(trace.state_names), len(trace.input_names)
-    nz = len(lin.discrete_names)
-    n = len(trace.times)
-    ks = int(rob.critical_index)
-    value, g = terminal_sensitivity(trace, rob, cost)
-    jac = trace.info["jacobians"]
-    stop = 0
-    if memory is not None:
-        stop = int(np.searchsorted(trace.times, trace.times[ks] - memory - 1e-12))
-    if lin.window is not None and (ks != lin.window[1] or stop < lin.window[0]):
-        raise ValueError(f"the trace was probed for a sweep from grid point {lin.window[1]} back to "
-                         f"{lin.window[0]}, not from {ks} back to {stop}")
-    # true values: dw[:, k] = mant[:, k] * 2**ex[k], λ = lam * 2**e
-    mant = np.zeros((nu, n))
-    ex = np.zeros(n, dtype=np.int64)
-    lam, du = _terminal(trace, jac[ks], g, nx, cz_k=lin.cz[ks])
-    mant[:, ks] += du
-    e = 0
-
-    def add(k: int, contribution: np.ndarray) -> None:
-        if not mant[:, k].any():
-            ex[k] = e
-            mant[:, k] = contribution
-        else:
-            mant[:, k] += np.ldexp(contribution, e - ex[k])
-
-    M, N, P = step_jacobians(trace, ks)
-    for k in range(ks, stop, -1):
-        if lin.event[k]:
-            E = lin.jump[k]
-            add(k, E[:, nx + nz:].T @ lam)
-            lam = E[:, : nx + nz].T @ lam
-        lx, lz = lam[:nx], lam[nx:]
-        add(k - 1, N[k - 1].T @ lx)
-        lam = np.concatenate([M[k - 1].T @ lx, lz + P[k - 1].T @ lx])
-        big = np.abs(lam).max(initial=0.0)
-        if big > 2.0 ** 500:   # exact rescaling by a power of two
-            shift = int(np.frexp(big)[1])
-            lam = np.ldexp(lam, -shift)
-            e += shift
-    dx0 = np.zeros(len(initial_states))
-    if stop == 0:
-        add(0, lin.init[:, :nu].T @ lam)
-        for i, name in enumerate(initial_states):
-            if name in lin.init_names:
-                dx0[i] = lin.init[:, nu + lin.init_names.index(name)] @ lam
-    nonzero = mant != 0
-    top = int(max((np.frexp(mant)[1] + ex[None, :])[nonzero].max(initial=0),
-                  (np.frexp(dx0)[1] + e)[dx0 != 0].max(initial=0)))
-    if scaled:
-        dw = np.ldexp(mant, ex[None, :] - top)
-        dx0 = np.ldexp(dx0, e - top)
-    else:
-        with np.errstate(over="ignore"):
-            dw = np.ldexp(mant, ex[None, :])
-            dx0 = np.ldexp(dx0, e)
-        if top > 1023:
-            warnings.warn(f"the sampled gradient exceeds the float range (about 2^{top}); its large "
-                          "entries are inf. Use scaled=True for the direction or memory= for a local one",
-                          RuntimeWarning, stacklevel=2)
-    return Gradient(value, dx0, dw, "sampled", cost, ks)
-
-
-def check_gradient(problem, candidate, *, cost: str = "robustness", samples: int = 40, step: float = 1e-8,
-                   seed: int = 0, structure: DiscreteStructure | None = None):
-    """:func:`fmu_falsifier.gradcheck.check_gradient` for ``mode="sampled"``: the adjoint gradient
-    against central differences of the real (plain) simulation, t* and z* held fixed.
-
-    ``step`` is relative to each input's box width. It must be small for a sensitive loop: the
-    finite difference measures the derivative only while no clipped sample changes side and the
-    perturbation stays in the linear regime, which for Maglev over ~2 s means ≲ 1e-8.
-    """
-    from .gradcheck import compare_with_differences
-    from .stl import robustness
-
-    tr = simulate_sampled(problem.system, dict(zip(problem.inputs.names, candidate.w, strict=True)),
-                          problem.times, start=problem.start_values(candidate),
-                          substeps=problem.options.substeps, initial_states=problem.initial.names,
-                          structure=structure)
-    rob = robustness(problem.requirement.formula, tr)
-    g = sampled_gradient(tr, rob, cost=cost, initial_states=problem.initial.names)
-    return compare_with_differences(problem, candidate, g, rob, cost=cost, mode="sampled", samples=samples,
-                                    step=step, seed=seed)
-
-
-def linearized_gradient(ctx: SearchContext, ev: Evaluation, *, mode: str = "sampled", cost: str = "robustness",
-                        memory: float | None = None, structure: DiscreteStructure | None = None,
-                        initial: bool = True) -> Gradient:
-    """The gradient at an evaluated (plainly simulated) candidate, by one more run with the probes.
-
-    A search that simulates its candidates plainly and differentiates only the accepted ones
-    calls this: the re-run (counted as a linearization, not a simulation) is checked to repeat the
-    evaluated trajectory bit for bit. ``mode="sampled"`` simulates only up to t* and probes only
-    where the sweep goes (back to t* - ``memory``, or to t_0); ``"discrete"`` records the stage
-    Jacobians (frozen z). ``initial``: also differentiate with respect to the searched start values.
-    """
-    problem = ctx.problem
-    ctx.check()
-    if isinstance(structure, Mapping):  # from a spec: {derivatives = [...], update = [...], outputs = [...]}
-        structure = DiscreteStructure(**{k: tuple(v) for k, v in structure.items()})
-    inits = problem.initial.names if initial else ()
-    if mode == "sampled":
-        ks = int(ev.robustness.critical_index)
-        times = problem.times[: max(ks, 1) + 1]
-        lo = 0 if memory is None else int(np.searchsorted(times, times[ks] - memory - 1e-12))
-        if inits:
-            lo = 0  # the start values act through the whole sweep
-        inputs = dict(zip(problem.inputs.names, ev.candidate.w[:, : len(times)], strict=True))
-        tr = simulate_sampled(problem.system, inputs, times, start=problem.start_values(ev.candidate),
-                              substeps=problem.options.substeps, initial_states=inits, structure=structure,
-                              window=(lo, ks))
-    else:
-        tr = problem.simulate(ev.candidate, linearize="stages")
-    ctx.counters.linearizations += 1
-    if not np.array_equal(tr.outputs, ev.trace.outputs[:, : tr.outputs.shape[1]]):
-        raise FmuError("the linearizing re-simulation differs from the evaluated one "
-                       "(the FMU is not deterministic)", fmu=getattr(problem.system, "name", None))
-    if mode == "sampled":
-        g = sampled_gradient(tr, ev.robustness, cost=cost, initial_states=inits, memory=None if inits else memory,
-                             scaled=True)
-        dw = np.zeros_like(ev.candidate.w)
-        dw[:, : g.dw.shape[1]] = g.dw
-        dx0 = g.dx0 if inits else np.zeros(0)
-        return Gradient(g.cost, dx0, dw, g.mode, g.cost_kind, g.critical_index)
-    return adjoint_gradient(tr, ev.robustness, mode=mode, cost=cost, initial_states=inits)
-
-
-# ------------------------------------------------------------------------------------------------
-# local search inside a piecewise-constant input family
-# ------------------------------------------------------------------------------------------------
-
-@dataclass(frozen=True, eq=False)
-class PiecewiseConstant:
-    """Inputs constant on the grid pieces ``[starts[j], starts[j+1])``: values ``v[nw, p]``.
-
-    ``lift`` puts the values on the grid; ``pullback`` maps a gradient over the grid samples onto
-    the piece values (the sum over each piece: ``∂J/∂v_j = Σ_{k in piece j} ∂J/∂w_k``).
-    """
-
-    starts: np.ndarray
-    n: int
-
-    def __post_init__(self) -> None:
-        s = np.asarray(self.starts, dtype=int)
-        if s.ndim != 1 or len(s) == 0 or s[0] != 0 or np.any(np.diff(s) <= 0) or s[-1] >= self.n:
-            raise ValueError(f"PiecewiseConstant: piece starts must begin at 0 and increase within the "
-                             f"grid of {self.n} points, got {s.tolist()}")
-        object.__setattr__(self, "starts", s)
-
-    @property
-    def pieces(self) -> int:
-        return len(self.starts)
-
-    def lift(self, values: np.ndarray) -> np.ndarray:
-        lengths = np.diff(np.append(self.starts, self.n))
-        return np.repeat(np.atleast_2d(values), lengths, axis=1)
-
-    def pullback(self, dw: np.ndarray) -> np.ndarray:
-        return np.add.reduceat(dw, self.starts, axis=1)
-
-
-Draw = Callable[[np.random.Generator, Problem], tuple[PiecewiseConstant, np.ndarray]]
-
-
-@dataclass(frozen=True)
-class FamilyDescent(GradientDescent):
-    """Algorithm 1 inside a piecewise-constant input family, from random members of it.
-
-    Each restart draws a member (``draw(rng, problem)`` gives the pieces and their values), then
-    steps the piece values against the projected gradient (``PiecewiseConstant.pullback``),
-    normalized and step-controlled exactly as :class:`GradientDescent` (InBox projection, step
-    ``× c`` after an improvement, ``/ c`` otherwise; stop on ``max_iterations``, ``patience`` or
-    ``min_step``), and restarts until the driver stops it. The piece times stay fixed within a
-    descent, so every candidate is in the family.
-
-    Candidates are simulated plainly; only an accepted one is linearized (one more run of the
-    same, deterministic simulation with the probes: counted as a linearization, not as a
-    simulation). ``mode``: ``"sampled"`` (through the controller) or ``"discrete"`` (frozen z,
-    for comparison). ``memory`` truncates the sampled sweep (see :func:`sampled_gradient`).
-    """
-
-    draw: Draw | None = None
-    mode: str = "sampled"
-    h0: float = 0.25
-    max_iterations: int = 20
-    patience: int = 3
-    min_step: float = 1e-3
-    name: str = "family-gd"
-
-    def run(self, ctx: SearchContext) -> None:
-        if self.draw is None:
-            raise ValueError("FamilyDescent needs draw(rng, problem) -> (PiecewiseConstant, values)")
-        while True:
-            family, values = self.draw(ctx.rng, ctx.problem)
-            self.descend_family(ctx, family, values)
-
-    def _linearized_gradient(self, ctx: SearchContext, ev: Evaluation) -> Gradient:
-        return linearized_gradient(ctx, ev, mode=self.mode, cost=self.cost, memory=self.memory,
-                                   structure=self.structure, initial=False)
-
-    def descend_family(self, ctx: SearchContext, family: PiecewiseConstant, values: np.ndarray) -> Evaluation:
-        problem = ctx.problem
-        lo, hi = problem.inputs.lower[:, None], problem.inputs.upper[:, None]
-        width = hi - lo
-        v = np.clip(np.atleast_2d(np.asarray(values, dtype=float)), lo, hi)
-        x0 = problem.initial.nominal()
-        best = ctx.evaluate(Candidate(x0, family.lift(v), params=v.ravel(), origin=self.name))
-        if best.failed or best.robustness is None or best.robustness.critical_index is None:
-            return best
-        grad = family.pullback(self._linearized_gradient(ctx, best).dw)
-        h, stalls = self.h0, 0
-        for _ in range(self.max_iterations):
-            gw = grad * width
-            scale = np.abs(gw).max(initial=0.0)
-            if not np.isfinite(scale) or scale == 0.0 or h < self.min_step:
-                break
-            cand_v = np.clip(v - h * (gw / scale) * width, lo, hi)
-            if np.abs(cand_v - v).max() / width.max() < self.min_step:
-                break
-            ev = ctx.evaluate(Candidate(x0, family.lift(cand_v), params=cand_v.ravel(), origin=self.name))
-            if not ev.failed and ev.value < best.value and ev.robustness.critical_index is not None:
-                stalls = stalls + 1 if best.value - ev.value < self.min_change else 0
-                best, v = ev, cand_v
-                grad = family.pullback(self._linearized_gradient(ctx, best).dw)
-                h *= self.c
-                if stalls >= self.patience:
-                    break
-            else:
-                h /= self.c
-        return best
-
-@dataclass(frozen=True)
-class FamilyRandom(Strategy):
-    """Uniform random members of the family (``draw``), one simulation each, until stopped."""
-
-    draw: Draw | None = None
-    name: str = "family-random"
-
-    def run(self, ctx: SearchContext) -> None:
-        if self.draw is None:
-            raise ValueError("FamilyRandom needs draw(rng, problem) -> (PiecewiseConstant, values)")
-        x0 = ctx.problem.initial.nominal()
-        while True:
-            family, values = self.draw(ctx.rng, ctx.problem)
-            ctx.evaluate(Candidate(x0, family.lift(values), params=np.ravel(values), origin=self.name))

@@ -14,18 +14,43 @@ simulations per sample.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any, Protocol
 
 import numpy as np
 
+from ..fmu.sampled import DiscreteStructure, simulate_sampled
+from ..signals import Candidate, SearchSpace
+from ..stl import Robustness, robustness
+from ..trace import Trace
 from .adjoint import gradient
-from .problem import Candidate, Problem
-from .stl import robustness
+from .sampled import sampled_gradient
+
+FD_STEP = 1e-6
+
+
+class CheckedProblem(SearchSpace, Protocol):
+    """What the check needs of a problem (a :class:`~fmu_falsifier.problem.Problem` is one)."""
+
+    system: Any
+    requirement: Any
+    options: Any
+
+    @property
+    def times(self) -> np.ndarray: ...
+
+    def simulate(self, candidate: Candidate, options: Any = None, linearize: str | None = None,
+                 stride: int = 1) -> Trace: ...
+
+    def start_values(self, candidate: Candidate) -> dict[str, float]: ...
+
 
 FD_STEP = 1e-6
 
 
 @dataclass(frozen=True)
 class GradientCheck:
+    """Adjoint vs central differences on ``n_components`` components: cosine and worst relative error."""
+
     cosine: float
     max_relative_error: float
     n_components: int
@@ -35,7 +60,8 @@ class GradientCheck:
     cost: str
 
 
-def _fixed_cost(problem: Problem, cand: Candidate, rob, cost: str, k: int) -> float:
+def fixed_cost(problem: CheckedProblem, cand: Candidate, rob: Robustness, cost: str, k: int) -> float:
+    """The cost of ``cand``'s plain simulation with t* (grid point ``k``) and z* held at ``rob``'s."""
     tr = problem.simulate(cand)
     if cost == "robustness":
         # value of the critical predicate's robustness at the fixed sample, sign as in rob
@@ -49,7 +75,7 @@ def _fixed_cost(problem: Problem, cand: Candidate, rob, cost: str, k: int) -> fl
     return value
 
 
-def check_gradient(problem: Problem, candidate: Candidate, *, mode: str = "discrete",
+def check_gradient(problem: CheckedProblem, candidate: Candidate, *, mode: str = "discrete",
                    cost: str = "distance", samples: int = 40, step: float = FD_STEP,
                    seed: int = 0) -> GradientCheck:
     """Cosine similarity and worst relative error of adjoint vs central differences."""
@@ -57,8 +83,7 @@ def check_gradient(problem: Problem, candidate: Candidate, *, mode: str = "discr
     tr = problem.simulate(candidate, linearize=lin)
     rob = robustness(problem.requirement.formula, tr)
     g = gradient(tr, rob, mode=mode, cost=cost, initial_states=problem.initial.names)
-    k = int(rob.critical_index)
-    if cost == "robustness" and not _linear_predicate(rob, tr, k):
+    if cost == "robustness" and not _linear_predicate(rob):
         cost_fd = "distance"  # abs() predicates: compare on J, whose FD is well defined
         g = gradient(tr, rob, mode=mode, cost="distance", initial_states=problem.initial.names)
     else:
@@ -67,13 +92,13 @@ def check_gradient(problem: Problem, candidate: Candidate, *, mode: str = "discr
                                     step=step, seed=seed)
 
 
-def compare_with_differences(problem: Problem, candidate: Candidate, g, rob, *, cost: str, mode: str,
+def compare_with_differences(problem: CheckedProblem, candidate: Candidate, g, rob, *, cost: str, mode: str,
                              samples: int = 40, step: float = FD_STEP, seed: int = 0) -> GradientCheck:
     """Compare the gradient ``g`` at ``candidate`` with central differences of the real simulation.
 
     Checks the ``samples // 2`` largest input components, the rest drawn at random, and every
     searched start value. ``step`` is relative to each box width, and each difference is divided by
-    the representable step. t* and z* are held at those of ``rob`` (:func:`_fixed_cost`).
+    the representable step. t* and z* are held at those of ``rob`` (:func:`fixed_cost`).
     """
     k = int(rob.critical_index)
     rng = np.random.default_rng(seed)
@@ -89,8 +114,8 @@ def compare_with_differences(problem: Problem, candidate: Candidate, g, rob, *, 
         wp, wm = candidate.w.copy(), candidate.w.copy()
         wp[i, kk] += h
         wm[i, kk] -= h
-        fp = _fixed_cost(problem, Candidate(candidate.x0, wp), rob, cost, k)
-        fm = _fixed_cost(problem, Candidate(candidate.x0, wm), rob, cost, k)
+        fp = fixed_cost(problem, Candidate(candidate.x0, wp), rob, cost, k)
+        fm = fixed_cost(problem, Candidate(candidate.x0, wm), rob, cost, k)
         ad.append(g.dw[i, kk])
         fd.append((fp - fm) / (wp[i, kk] - wm[i, kk]))
     for i in range(len(problem.initial.names)):
@@ -98,8 +123,8 @@ def compare_with_differences(problem: Problem, candidate: Candidate, g, rob, *, 
         xp, xm = candidate.x0.copy(), candidate.x0.copy()
         xp[i] += h
         xm[i] -= h
-        fp = _fixed_cost(problem, Candidate(xp, candidate.w), rob, cost, k)
-        fm = _fixed_cost(problem, Candidate(xm, candidate.w), rob, cost, k)
+        fp = fixed_cost(problem, Candidate(xp, candidate.w), rob, cost, k)
+        fm = fixed_cost(problem, Candidate(xm, candidate.w), rob, cost, k)
         ad.append(g.dx0[i])
         fd.append((fp - fm) / (xp[i] - xm[i]))
     a, f = np.array(ad), np.array(fd)
@@ -108,6 +133,26 @@ def compare_with_differences(problem: Problem, candidate: Candidate, g, rob, *, 
     return GradientCheck(cos, rel, len(a), a, f, mode, cost)
 
 
-def _linear_predicate(rob, tr, k) -> bool:
+def _linear_predicate(rob: Robustness) -> bool:
     """True when ρ near the critical sample is linear in the signals (no abs())."""
     return "abs(" not in rob.critical_predicate_text
+
+
+def check_sampled_gradient(problem: CheckedProblem, candidate: Candidate, *, cost: str = "robustness",
+                           samples: int = 40, step: float = 1e-8, seed: int = 0,
+                           structure: DiscreteStructure | None = None) -> GradientCheck:
+    """:func:`check_gradient` for ``mode="sampled"``: the adjoint gradient
+    against central differences of the real (plain) simulation, t* and z* held fixed.
+
+    ``step`` is relative to each input's box width. It must be small for a sensitive loop: the
+    finite difference measures the derivative only while no clipped sample changes side and the
+    perturbation stays in the linear regime, which for Maglev over ~2 s means ≲ 1e-8.
+    """
+    tr = simulate_sampled(problem.system, dict(zip(problem.inputs.names, candidate.w, strict=True)),
+                          problem.times, start=problem.start_values(candidate),
+                          substeps=problem.options.substeps, initial_states=problem.initial.names,
+                          structure=structure)
+    rob = robustness(problem.requirement.formula, tr)
+    g = sampled_gradient(tr, rob, cost=cost, initial_states=problem.initial.names)
+    return compare_with_differences(problem, candidate, g, rob, cost=cost, mode="sampled", samples=samples,
+                                    step=step, seed=seed)

@@ -50,13 +50,14 @@ from typing import Any
 
 import numpy as np
 
-from .errors import FmuError
+from ..errors import FmuError
+from .protocol import VariableNames
 
 #: Default time budget of one call (simulate, linearize, ...), in seconds.
 DEFAULT_TIMEOUT = 60.0
 #: Default time budget for a worker to start and open the FMU, in seconds.
 DEFAULT_START_TIMEOUT = 120.0
-#: The ``FmuSystem`` methods a worker serves (``simulate_sampled``: :mod:`fmu_falsifier.sampled`).
+#: The ``FmuSystem`` methods a worker serves (``simulate_sampled``: :mod:`fmu_falsifier.fmu.sampled`).
 METHODS = ("simulate", "linearize", "input_matrix", "simulate_sampled")
 _STOP_GRACE = 5.0        # seconds a worker gets to close its FMU before it is killed
 _WATCH_INTERVAL = 1.0    # how often a worker checks that its parent is still alive
@@ -157,7 +158,7 @@ def _serve(conn: multiprocessing.connection.Connection, path: str, options: dict
     tempfile.tempdir = tmpdir                      # the FMU is extracted here; the parent removes it
     _watch_parent()
     try:
-        from .fmu import FmuSystem
+        from .system import FmuSystem
         system = FmuSystem(path, **options)
     except BaseException as exc:  # noqa: BLE001 - reported to the parent, which raises it
         conn.send(("error", 0, _pack_exception(exc), []))
@@ -179,6 +180,7 @@ def _serve(conn: multiprocessing.connection.Connection, path: str, options: dict
                         raise AttributeError(f"IsolatedSystem workers do not serve {method!r}")
                     if method == "simulate_sampled":
                         from .sampled import simulate_sampled
+
                         result = simulate_sampled(system, *args, **kwargs)
                     else:
                         result = getattr(system, method)(*args, **kwargs)
@@ -350,7 +352,7 @@ def _signal_text(exitcode: int | None) -> tuple[str | None, str]:
 # The public class
 # -------------------------------------------------------------------------------------------------
 
-class IsolatedSystem:
+class IsolatedSystem(VariableNames):
     """An :class:`~fmu_falsifier.fmu.FmuSystem` in a worker process, with a per-call time budget.
 
     ``IsolatedSystem(path, timeout=60.0, start_timeout=120.0, context="spawn", **options)``:
@@ -364,7 +366,12 @@ class IsolatedSystem:
     A call whose worker dies or overruns raises :class:`WorkerLost` and the worker is replaced
     (the replacement starts at once, in the background). ``restarts``, ``crashes`` and
     ``timeouts`` count what happened; ``pid`` is the current worker's process id.
+
+    Satisfies :class:`~fmu_falsifier.fmu.protocol.System` (``in_process`` is false: the
+    instance lives in the worker; names are served here).
     """
+
+    in_process = False
 
     def __init__(self, path: str | Path, *, timeout: float | None = DEFAULT_TIMEOUT,
                  start_timeout: float | None = DEFAULT_START_TIMEOUT, context: str = "spawn",
@@ -447,7 +454,7 @@ class IsolatedSystem:
 
     def simulate_sampled(self, inputs: Mapping[str, object] | None, times: Sequence[float] | np.ndarray,
                          start: Mapping[str, float] | None = None, **kwargs: Any) -> Any:
-        """:func:`fmu_falsifier.sampled.simulate_sampled` on the worker's FmuSystem."""
+        """:func:`fmu_falsifier.fmu.sampled.simulate_sampled` on the worker's FmuSystem."""
         times = np.asarray(times, dtype=float)
         kwargs["start"] = None if start is None else dict(start)
         return self._call("simulate_sampled", (_sampled(inputs, times), times), kwargs)

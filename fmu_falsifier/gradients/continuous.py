@@ -1,0 +1,55 @@
+"""The paper's optimise-then-discretise costate (``mode="continuous"``).
+
+A(t), B(t) interpolated linearly between the grid Jacobians (eq. AB), λ̇ = −A(t)ᵀλ integrated
+backward from λ(t*) (RK4 on the grid), and the gradient of each held input sample w_k is
+∫_{t_k}^{t_{k+1}} B(t)ᵀλ(t) dt (trapezoid). Needs Jacobians at sample times only (every grid
+point, or every ``stride``-th one); approximates the gradient of the exact flow, so it differs
+from the simulation's gradient by the discretization error.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..trace import Trace
+
+
+def continuous_backward(trace: Trace, J: np.ndarray, lam: np.ndarray, dw: np.ndarray,
+                         ks: int, nx: int) -> np.ndarray:
+    """RK4 on λ̇ = −A(t)ᵀλ backward over each grid interval, A linear in t; trapezoid for ∫Bᵀλ."""
+    if ks == 0:
+        return lam
+    h = np.diff(trace.times[: ks + 1])[:, None, None]
+    A0, A1 = J[:ks, :nx, :nx], J[1: ks + 1, :nx, :nx]
+    B0, B1 = J[:ks, :nx, nx:], J[1: ks + 1, :nx, nx:]
+    At1, Atm, At0 = A1.transpose(0, 2, 1), (0.5 * (A0 + A1)).transpose(0, 2, 1), A0.transpose(0, 2, 1)
+    I = np.eye(nx)
+    K1 = At1
+    K2 = Atm @ (I + 0.5 * h * K1)
+    K3 = Atm @ (I + 0.5 * h * K2)
+    K4 = At0 @ (I + h * K3)
+    R = I + (h / 6.0) * (K1 + 2 * K2 + 2 * K3 + K4)          # λ_k = R_k λ_{k+1}
+    G = 0.5 * h * (B1.transpose(0, 2, 1) + B0.transpose(0, 2, 1) @ R)  # ∫ Bᵀλ over the interval
+    for k in range(ks - 1, -1, -1):
+        dw[:, k] += G[k] @ lam
+        lam = R[k] @ lam
+    return lam
+
+
+def interpolated_jacobians(t: np.ndarray, jac: dict[int, np.ndarray], ks: int) -> np.ndarray:
+    """The paper's eq. (AB): Jacobians at every grid point 0..ks, linear in time between samples."""
+    samples = np.array(sorted(jac), dtype=int)
+    if len(samples) == 0 or samples[0] != 0 or samples[-1] < ks:
+        raise ValueError(f"continuous mode needs Jacobians at sample times covering grid points "
+                         f"0..{ks}; simulate with jacobians_at including 0 and the last point")
+    samples = samples[: np.searchsorted(samples, ks) + 1]
+    S = np.stack([jac[int(k)] for k in samples])
+    if len(samples) == ks + 1:
+        return S
+    ts = t[samples]
+    tt = t[: ks + 1]
+    pos = np.clip(np.searchsorted(ts, tt, side="right") - 1, 0, max(len(ts) - 2, 0))
+    if len(ts) == 1:
+        return np.repeat(S, ks + 1, axis=0)
+    alpha = ((tt - ts[pos]) / (ts[pos + 1] - ts[pos]))[:, None, None]
+    return (1 - alpha) * S[pos] + alpha * S[pos + 1]

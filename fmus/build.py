@@ -126,7 +126,7 @@ def discover_models() -> dict[str, Path]:
 VARIANT_OVERRIDES = ("parameters", "check_finite", "settable_discrete_states", "description")
 
 
-def _apply_variant(spec: dict, overrides: dict, where: str) -> tuple[dict, dict]:
+def apply_variant(spec: dict, overrides: dict, where: str) -> tuple[dict, dict]:
     """A variant = capability flags plus optional overrides of parameter values
     ({"parameters": {"name": value}}), check_finite, settable_discrete_states, description.
     Returns (spec with the overrides applied, capability flags)."""
@@ -153,7 +153,7 @@ def load_model(folder: Path, variant: str | None = None) -> Model:
         variants = spec.get("variants", {})
         if variant not in variants:
             raise BuildError(f"{folder}: no variant {variant!r}")
-        spec, flags = _apply_variant(spec, variants[variant], f"{folder.name}/{variant}")
+        spec, flags = apply_variant(spec, variants[variant], f"{folder.name}/{variant}")
         caps.update(flags)
         name = variant
     unknown = set(caps) - set(CAPABILITIES)

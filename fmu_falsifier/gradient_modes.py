@@ -98,7 +98,7 @@ def warn_held_frozen(problem: Problem, policy: DiscreteStatePolicy, who: str, st
     """The one warning that ``who`` (e.g. "the local search") holds the discrete states frozen."""
     if not policy.held_frozen_by_choice:
         return
-    fmu = getattr(problem.system, "name", "the FMU")
+    fmu = problem.system.name
     warnings.warn(f"{fmu} has discrete states ({', '.join(policy.names)}) but the gradient through their "
                   f"updates is not available ({policy.unavailable}): {who} holds them frozen between their "
                   "events (exact when they do not depend on the inputs or states)", stacklevel=stacklevel + 1)

@@ -143,7 +143,7 @@ def worst_case_margin(problem: Problem, *, around: Candidate | None = None, para
     """
     policy = discrete_state_policy(problem)
     if policy.sampled:
-        fmu = getattr(problem.system, "name", "the FMU")
+        fmu = problem.system.name
         raise FalsifierError(f"{fmu} has discrete states ({', '.join(policy.names)}) updated by a sampled "
                              "controller; the linearized margin holds them frozen and would not describe "
                              "the closed loop")

@@ -168,3 +168,15 @@ def test_input_errors_name_the_input(sc):
         sc.simulate({"Fs": np.zeros(3)}, SC_GRID[:10])
     with pytest.raises(SignalError, match="NaN"):
         sc.simulate({"Fs": np.full(10, np.nan)}, SC_GRID[:10])
+
+
+def test_instance_calls_the_functions_fmpy_bound(sc):
+    """The hot calls go through fmpy's loaded library with the argument types fmpy declared."""
+    sc.simulate({"Fs": 4.0}, np.arange(11) * 0.01)
+    inst = sc.instance
+    assert {"fmi2SetTime", "fmi2GetDerivatives", "fmi2GetDirectionalDerivative",
+            "fmi2GetFMUstate", "fmi2SetFMUstate"} <= set(inst.functions)
+    f = inst.functions["fmi2GetReal"]
+    assert f.argtypes and f.restype is not None
+    p = sc.variables["p"].value_reference
+    assert inst.get_real([p])[0] == sc.simulate({"Fs": 4.0}, np.arange(11) * 0.01)["p"][-1]

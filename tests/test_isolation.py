@@ -20,7 +20,7 @@ import pytest
 
 from fmu_falsifier.budget import Budget
 from fmu_falsifier.errors import FmuError, FmuFileError, SignalError
-from fmu_falsifier.fmu import FmuSystem
+from fmu_falsifier.fmu import FmuSystem, InProcessSystem, System
 from fmu_falsifier.fmu.isolated import IsolatedSystem, WorkerLost
 from fmu_falsifier.problem import Problem, Requirement, SimulationOptions
 from fmu_falsifier.search.base import falsify
@@ -152,6 +152,10 @@ def test_isolated_results_equal_in_process(fmu_path):
                      "parameter_names", "variable_names", "capabilities"):
             assert getattr(iso, attr) == getattr(plain, attr), attr
         assert iso.variables == plain.variables and iso.start_value("w") == plain.start_value("w")
+        # one System protocol; only the in-process system offers the instance itself
+        assert isinstance(plain, System) and isinstance(iso, System)
+        assert plain.in_process and isinstance(plain, InProcessSystem)
+        assert not iso.in_process and not isinstance(iso, InProcessSystem)
 
 
 def test_isolated_gray_box_path_equals_in_process(fmu_path):

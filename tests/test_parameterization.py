@@ -16,6 +16,7 @@ from fmu_falsifier.parameterization import (
     Scheme,
     as_scheme,
     make_parameterization,
+    parameter_differences,
 )
 from fmu_falsifier.signals import InitialSpace, InputRange, InputSpace
 
@@ -157,3 +158,21 @@ def test_builders_from_mappings() -> None:
     assert isinstance(s2, Scheme) and s2.default == ControlPoints("hold", 5, True)
     with pytest.raises(ParameterizationError, match="unknown parameterization key"):
         as_scheme({"kind": "hold", "points": 3})
+
+
+def test_parameter_differences_of_a_hold_value_are_its_piece() -> None:
+    """∂w/∂θ of a held control-point value: one on its piece, zero elsewhere; zero-width boxes skipped."""
+    par = Parameterization(space(), shapes=(ControlPoints("hold", 5), ControlPoints("hold", 1)))
+    theta = np.array([-1.0, -0.5, 0.0, 0.5, 1.0, 7.0])
+    diffs = {m: (dx, dw, d) for m, dx, dw, d in parameter_differences(par, theta)}
+    assert sorted(diffs) == [0, 1, 2, 3, 4, 5]
+    t = space().times
+    dx, dw, d = diffs[2]                        # the value held on [4, 6)
+    assert dx.shape == (0,) and d == pytest.approx(2e-6 * 2.0)   # 1e-6 of the width 2, both sides
+    np.testing.assert_allclose(dw[0] / d, ((t >= 4) & (t < 6)).astype(float), atol=1e-9)
+    assert not dw[1].any()
+    dx, dw, d = diffs[0]                        # the value at -1 sits on its lower bound: one-sided
+    assert d == pytest.approx(1e-6 * 2.0)
+    flat = Parameterization(InputSpace((InputRange("u", 1.0, 1.0),), np.arange(5.0)),
+                            shapes=(ControlPoints("hold", 1),))
+    assert parameter_differences(flat, flat.nominal()) == []

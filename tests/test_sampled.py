@@ -286,13 +286,16 @@ def test_auto_mode_picks_the_sampled_gradient_for_discrete_states(maglev, fmu_pa
 def test_auto_mode_holds_unsettable_discrete_states_frozen(fmu_path):
     import warnings
 
-    from fmu_falsifier.gradient_modes import NOT_SETTABLE, sampled_unavailable
+    from fmu_falsifier.gradient_modes import NOT_SETTABLE, SAMPLED_VERDICTS, discrete_state_policy, sampled_unavailable
 
     sc = FmuSystem(fmu_path("SteamCondenser"))   # Pref: a set point changed by a time event, not settable
     try:
         problem = Problem(sc, Requirement.parse("always (p < 200)"),
                           InputSpace((InputRange("Fs", 3.99, 4.01, 4.0),), grid(1.0)))
         assert sampled_unavailable(problem) == NOT_SETTABLE
+        assert SAMPLED_VERDICTS[sc] == NOT_SETTABLE        # the probe's verdict, kept off the system
+        policy = discrete_state_policy(problem)
+        assert policy.names and policy.mode == "discrete" and not policy.held_frozen_by_choice
         with warnings.catch_warnings():   # nothing the user could change: no warning
             warnings.simplefilter("error")
             assert GradientDescent().resolved(problem).mode == "discrete"

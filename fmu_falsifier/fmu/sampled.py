@@ -436,7 +436,7 @@ def simulate_sampled(system, inputs: Mapping[str, object] | None, times: Sequenc
     """
     if not system.in_process or system.interface != "me":
         raise FmuError("the sampled gradient needs an in-process model-exchange FmuSystem "
-                       "(it drives the FMU state and event mode itself)", fmu=getattr(system, "name", None))
+                       "(it drives the FMU state and event mode itself)", fmu=system.name)
     if not system.capabilities.fmu_state:
         raise FmuError("the sampled gradient needs fmi2GetFMUstate/fmi2SetFMUstate "
                        "(canGetAndSetFMUstate is false)", fmu=system.name)

@@ -133,7 +133,7 @@ class SearchContext:
         self.counters.linearizations += 1
         if not np.array_equal(tr.outputs, ev.trace.outputs[:, : tr.outputs.shape[1]]):
             raise FmuError("the linearizing re-simulation differs from the evaluated one "
-                           "(the FMU is not deterministic)", fmu=getattr(problem.system, "name", None))
+                           "(the FMU is not deterministic)", fmu=problem.system.name)
         if mode == "sampled":
             g = sampled_gradient(tr, ev.robustness, cost=cost, initial_states=inits, memory=None if inits else memory,
                                  scaled=True)

@@ -7,6 +7,8 @@ Each class also subclasses the builtin a Python user would expect (``ValueError`
 
 from __future__ import annotations
 
+from .names import did_you_mean  # noqa: F401  (re-exported for fmu/system.py until it imports names)
+
 
 class FalsifierError(Exception):
     """Base class of every deliberate error: the CLI prints it without a traceback."""
@@ -74,13 +76,3 @@ class BudgetExhausted(Exception):
 
 class Falsified(Exception):
     """Raised inside a search when a confirmed falsification ends it (the driver catches it)."""
-
-
-def did_you_mean(name: str, candidates) -> str:
-    """`` (did you mean 'X'?)`` for the closest candidate, case-insensitively; empty when none is close."""
-    import difflib
-
-    cands = list(candidates)
-    lowered = {c.lower(): c for c in cands}
-    match = difflib.get_close_matches(name.lower(), list(lowered), n=1, cutoff=0.6)
-    return f" (did you mean {lowered[match[0]]!r}?)" if match else ""

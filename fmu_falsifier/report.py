@@ -18,9 +18,6 @@ time the value changes, two rows: the old value and then the new one::
 
 from __future__ import annotations
 
-import csv
-import json
-import math
 import platform
 import xml.etree.ElementTree as ET
 from collections.abc import Iterable, Sequence
@@ -32,6 +29,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .errors import SignalError
+from .jsonio import json_float, write_json
+from .names import did_you_mean
+from .trace import read_csv, write_csv
 
 if TYPE_CHECKING:
     from .problem import Problem
@@ -68,15 +68,9 @@ def hold_rows(times: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]
 
 
 def write_counterexample(path: str | Path, times: np.ndarray, names: Sequence[str], w: np.ndarray) -> Path:
-    """Write ``w`` (shape ``(len(names), len(times))``) as a replayable input CSV."""
-    path = Path(path)
+    """Write ``w`` (shape ``(len(names), len(times))``) as a replayable input CSV (:func:`hold_rows`)."""
     t_rows, v_rows = hold_rows(times, w)
-    with path.open("w", newline="", encoding="utf-8") as fh:
-        out = csv.writer(fh)
-        out.writerow(["time", *names])
-        for j, t in enumerate(t_rows):
-            out.writerow([repr(float(t)), *(repr(float(v)) for v in v_rows[:, j])])
-    return path
+    return write_csv(path, t_rows, names, v_rows)
 
 
 def read_counterexample(path: str | Path, names: Sequence[str], times: np.ndarray) -> np.ndarray:
@@ -87,80 +81,23 @@ def read_counterexample(path: str | Path, names: Sequence[str], times: np.ndarra
     naming the file, row and column of the first problem: missing or unknown columns, cells that
     are not numbers, decreasing times, or times that do not cover ``[times[0], times[-1]]``.
     """
-    path = Path(path)
-    try:
-        with path.open(newline="", encoding="utf-8") as fh:
-            rows = [r for r in csv.reader(fh)]
-    except FileNotFoundError:
-        raise SignalError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SignalError(f"{path}: cannot read the file: {exc}") from None
-    rows = [r for r in rows if r and not (len(r) == 1 and not r[0].strip())]
-    if not rows:
-        raise SignalError(f"{path}: the file is empty; expected a header row 'time,{','.join(names)}'")
-    header = [h.strip().strip('"') for h in rows[0]]
-    if header[0] != "time":
-        raise SignalError(f"{path}: row 1, column 1: the first column must be 'time', found {header[0]!r}")
-    cols = header[1:]
-    for j, h in enumerate(cols, start=2):
+    table = read_csv(path, steps=True, expected=f"time,{','.join(names)}")
+    for j, h in enumerate(table.names, start=2):
         if h not in names:
-            from .spec import _did_you_mean
-            raise SignalError(f"{path}: row 1, column {j}: {h!r} is not an input of the FMU"
-                              f"{_did_you_mean(h, names)}; expected columns time,{','.join(names)}")
-        if cols.index(h) != j - 2:
-            raise SignalError(f"{path}: row 1, column {j}: column {h!r} appears twice")
-    missing = [n for n in names if n not in cols]
+            raise SignalError(f"{table.path}: row {table.header_line}, column {j}: {h!r} is not an input of "
+                              f"the FMU{did_you_mean(h, names)}; expected columns time,{','.join(names)}")
+    missing = [n for n in names if n not in table.names]
     if missing:
-        raise SignalError(f"{path}: row 1: missing column(s) {', '.join(missing)}; expected "
-                          f"time,{','.join(names)}")
-    if len(rows) < 2:
-        raise SignalError(f"{path}: no data rows after the header")
-    data = np.empty((len(rows) - 1, len(header)))
-    for i, r in enumerate(rows[1:], start=2):
-        if len(r) != len(header):
-            raise SignalError(f"{path}: row {i}: {len(r)} cell(s), expected {len(header)} "
-                              f"({','.join(header)})")
-        for j, cell in enumerate(r):
-            try:
-                v = float(cell)
-            except ValueError:
-                raise SignalError(f"{path}: row {i}, column {j + 1} ({header[j]!r}): expected a number, "
-                                  f"found {cell!r}") from None
-            if not math.isfinite(v):
-                raise SignalError(f"{path}: row {i}, column {j + 1} ({header[j]!r}): expected a finite "
-                                  f"number, found {cell!r}")
-            data[i - 2, j] = v
-    t = data[:, 0]
-    for i in range(1, len(t)):
-        if t[i] < t[i - 1]:
-            raise SignalError(f"{path}: row {i + 2}, column 1 ('time'): times must not decrease "
-                              f"({t[i]:g} after {t[i - 1]:g})")
-    tol = 1e-9 * max(1.0, abs(float(times[-1])))
-    if t[0] > times[0] + tol:
-        raise SignalError(f"{path}: row 2, column 1 ('time'): the signal starts at {t[0]:g} s but the "
-                          f"simulation starts at {times[0]:g} s")
-    if t[-1] < times[-1] - tol:
-        raise SignalError(f"{path}: row {len(t) + 1}, column 1 ('time'): the signal ends at {t[-1]:g} s "
-                          f"but the horizon is {times[-1]:g} s")
-    return sample_table(t, data[:, 1:].T, times, [cols.index(n) for n in names])
+        raise SignalError(f"{table.path}: row {table.header_line}: missing column(s) {', '.join(missing)}; "
+                          f"expected time,{','.join(names)}")
+    table.require_span(float(times[0]), float(times[-1]))
+    return table.sample(times, names)
 
 
-def sample_table(t: np.ndarray, table: np.ndarray, times: np.ndarray, order: Sequence[int] | None = None,
-                 ) -> np.ndarray:
-    """Values of an fmpy-style input table at ``times`` (right limits at steps)."""
-    order = list(range(table.shape[0])) if order is None else list(order)
-    tol = 1e-9 * max(1.0, float(np.max(np.abs(t))) if len(t) else 1.0)
-    out = np.empty((len(order), len(times)))
-    for k, tk in enumerate(times):
-        i = int(np.searchsorted(t, tk + tol, side="right")) - 1
-        if i < 0:
-            out[:, k] = table[order, 0]
-        elif abs(t[i] - tk) <= tol or i == len(t) - 1:
-            out[:, k] = table[order, i]
-        else:
-            a = (tk - t[i]) / (t[i + 1] - t[i])
-            out[:, k] = table[order, i] + a * (table[order, i + 1] - table[order, i])  # exact if equal
-    return out
+def inline_counterexample(times: np.ndarray, names: Sequence[str], w: np.ndarray) -> dict[str, list[float]]:
+    """The counterexample CSV's columns as JSON (``run --json`` without ``--out``)."""
+    t, v = hold_rows(times, w)
+    return {"time": t.tolist(), **{n: v[i].tolist() for i, n in enumerate(names)}}
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -181,15 +118,54 @@ def versions() -> dict[str, str]:
     return out
 
 
-def _json_float(v: Any) -> Any:
-    if v is None:
+def critical_point_json(rob: Any) -> Any:
+    """The critical point of a robustness result as JSON (signal → value, numbers made JSON-safe)."""
+    p = getattr(rob, "critical_point", None)
+    if p is None:
         return None
-    f = float(v)
-    return f if math.isfinite(f) else ("inf" if f > 0 else "-inf" if f < 0 else None)
+    if isinstance(p, dict):
+        return {k: json_float(v) if isinstance(v, (int, float, np.floating)) else v for k, v in p.items()}
+    if isinstance(p, (list, tuple, np.ndarray)):
+        return [json_float(v) for v in np.asarray(p, dtype=float).ravel()]
+    return json_float(p) if isinstance(p, (int, float, np.floating)) else str(p)
+
+
+def robustness_document(rob: Any) -> dict[str, Any]:
+    """The ``fmu-falsify robustness --json`` document of a robustness result (also per requirement of
+    ``replay --json``)."""
+    return {"robustness": float(rob.value), "critical_time": json_float(rob.critical_time, "null"),
+            "critical_predicate": rob.critical_predicate_text, "critical_point": critical_point_json(rob)}
+
+
+def _unconfirmed(result: Result) -> list[dict[str, Any]]:
+    """The negatives that the re-simulation at tight tolerance did not confirm."""
+    return [{"index": e.index, "value": json_float(e.value), "confirmed_value": json_float(e.confirmed_value)}
+            for e in result.unconfirmed]
+
+
+#: The keys of :func:`run_document` taken from :meth:`Result.summary <fmu_falsifier.search.base.Result.summary>`.
+RUN_SUMMARY_KEYS = ("falsified", "robustness", "critical_time", "critical_predicate", "simulations",
+                    "failed_simulations", "linearizations", "wall_seconds", "stop_reason",
+                    "confirmed_robustness")
+
+
+def run_document(result: Result, *, spec: str | Path, requirement: str, seed: int | None,
+                 margin: Any = None) -> dict[str, Any]:
+    """The ``fmu-falsify run --json`` document of one requirement; campaign rows are made from it too.
+
+    ``counterexample`` is ``None`` here: the caller says where it went (a CSV path, or
+    :func:`inline_counterexample`). ``margin`` is a worst-case margin result (or ``None``).
+    """
+    summary = result.summary()
+    doc: dict[str, Any] = {k: summary.get(k) for k in RUN_SUMMARY_KEYS}
+    doc.update(requirement=requirement, spec=str(spec), method=result.method, seed=seed,
+               confirmed_robustness=result.confirmed_robustness, counterexample=None,
+               margin=None if margin is None else margin.summary(), unconfirmed=_unconfirmed(result))
+    return doc
 
 
 def result_document(spec: Spec, requirement: str, problem: Problem, result: Result) -> dict[str, Any]:
-    """Everything worth keeping of one falsification run, as JSON-serializable data."""
+    """Everything worth keeping of one falsification run (``result.json``), as JSON-serializable data."""
     summary = result.summary()
     best = result.best
     rob = best.robustness if best is not None else None
@@ -197,8 +173,8 @@ def result_document(spec: Spec, requirement: str, problem: Problem, result: Resu
     req = spec.requirement(requirement)
     doc: dict[str, Any] = {
         "verdict": "falsified" if result.falsified else "not falsified",
-        **{k: _json_float(v) if isinstance(v, float) else v for k, v in summary.items()},
-        "critical_point": None if rob is None else _critical_point(rob),
+        **{k: json_float(v) if isinstance(v, float) else v for k, v in summary.items()},
+        "critical_point": None if rob is None else critical_point_json(rob),
         "requirement": {"name": req.name, "formula": req.formula, "description": req.description},
         "spec": spec.describe(),
         "fmu": {"path": str(spec.fmu_path), "name": getattr(problem.system, "name", spec.fmu_path.stem),
@@ -206,24 +182,12 @@ def result_document(spec: Spec, requirement: str, problem: Problem, result: Resu
         "versions": versions(),
         "start": start,
         "inputs": list(problem.inputs.names),
-        "unconfirmed": [{"index": e.index, "value": _json_float(e.value),
-                         "confirmed_value": _json_float(e.confirmed_value)} for e in result.unconfirmed],
-        "history": [[h.index, _json_float(h.value), _json_float(h.best), round(h.seconds, 4), h.origin]
+        "unconfirmed": _unconfirmed(result),
+        "history": [[h.index, json_float(h.value), json_float(h.best), round(h.seconds, 4), h.origin]
                     for h in result.history],
         "counterexample": None,
     }
     return doc
-
-
-def _critical_point(rob: Any) -> Any:
-    p = getattr(rob, "critical_point", None)
-    if p is None:
-        return None
-    if isinstance(p, dict):
-        return {k: _json_float(v) if isinstance(v, (int, float, np.floating)) else v for k, v in p.items()}
-    if isinstance(p, (list, tuple, np.ndarray)):
-        return [_json_float(v) for v in np.asarray(p, dtype=float).ravel()]
-    return _json_float(p) if isinstance(p, (int, float, np.floating)) else str(p)
 
 
 @dataclass
@@ -240,10 +204,11 @@ class Artifacts:
 
 def artifact_dir(out_dir: str | Path, spec: Spec, requirement: str) -> Path:
     """``OUT/<spec name>/<requirement>``: one directory per falsification."""
-    return Path(out_dir) / _safe(spec.name) / _safe(requirement)
+    return Path(out_dir) / safe_name(spec.name) / safe_name(requirement)
 
 
-def _safe(name: str) -> str:
+def safe_name(name: str) -> str:
+    """A name as one path component (a name like ``../x`` must not leave the output folder)."""
     return "".join(ch if ch.isalnum() or ch in "-_.+" else "_" for ch in name) or "_"
 
 
@@ -268,7 +233,7 @@ def write_artifacts(out_dir: str | Path, spec: Spec, requirement: str, problem: 
         from . import plots as plotting
         art.plots = plotting.plot_run(d, problem, result)
         doc["plots"] = {k: p.name for k, p in art.plots.items()}
-    art.result.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+    write_json(art.result, doc)
     return art
 
 

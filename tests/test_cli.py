@@ -359,15 +359,15 @@ def test_every_simulation_failing_is_an_error_not_a_pass(tmp_path, fmu_path):
 
 
 def test_held_verdict_names_negatives_that_tight_tolerance_rejected():
-    from fmu_falsifier.cli import _verdict_line
+    from fmu_falsifier.cli import verdict_line
 
     doc = {"falsified": False, "spec": "specs/maglev_arch1.toml", "requirement": "beta_003",
            "robustness": -0.0079, "confirmed_robustness": None, "critical_time": 5.36, "simulations": 150,
            "wall_seconds": 12.0, "stop_reason": "simulation budget of 150 spent",
            "unconfirmed": [{"index": 40, "value": -0.0079, "confirmed_value": 0.0031},
                            {"index": 77, "value": -0.0012, "confirmed_value": 0.0008}]}
-    line = _verdict_line(doc)
+    line = verdict_line(doc)
     assert line.startswith("held\tmaglev_arch1/beta_003")
     assert "unconfirmed=2 (negative with the search's solver only; best at tight tolerance 0.0008)" in line
     del doc["unconfirmed"]
-    assert "unconfirmed" not in _verdict_line(doc)
+    assert "unconfirmed" not in verdict_line(doc)

@@ -12,10 +12,10 @@ from fmu_falsifier.report import (
     CaseOutcome,
     hold_rows,
     read_counterexample,
-    sample_table,
     write_counterexample,
     write_junit,
 )
+from fmu_falsifier.trace import sample_table
 
 TIMES = np.arange(501) * 0.01          # 5 s on a 0.01 s grid
 

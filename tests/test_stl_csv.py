@@ -25,25 +25,26 @@ def test_read(tmp_path):
 
 
 @pytest.mark.parametrize("text, words", [
-    ("", "empty trace file"),
+    ("", "the file is empty; expected a header row 'time,<signal>,...'"),
     ("t,x\n0,1\n", "row 1, column 1: the first column must be 'time'"),
-    ("time,x,x\n0,1,2\n", "row 1, column 3: signal 'x' repeats column 2"),
-    ("time,x\n", "no samples"),
-    ("time,x\n0,1\n1,abc\n", "row 3, column 2 (x): cannot read 'abc' as a number"),
-    ("time,x\n0,1\n1\n", "row 3: 1 columns, the header has 2"),
-    ("time,x\n0,1\n1,nan\n", "row 3, column 2 (x): non-finite"),
-    ("time,x\n0,1\n1,2\n1,3\n", "row 4, column 1 (time): the time 1 does not increase"),
+    ("time,x,x\n0,1,2\n", "row 1, column 3: 'x' repeats column 2"),
+    ("time,x\n", "a header but no data rows"),
+    ("time,x\n0,1\n1,abc\n", "row 3, column 2 ('x'): expected a number, found 'abc'"),
+    ("time,x\n0,1\n1\n", "row 3: 1 cell(s), expected 2 (time,x)"),
+    ("time,x\n0,1\n1,nan\n", "row 3, column 2 ('x'): expected a finite number, found 'nan'"),
+    ("time,x\n0,1\n1,2\n1,3\n", "row 4, column 1 ('time'): times must increase (1 after 1)"),
+    ("# comment\n\ntime,x\n0,1\n\n0,2\n", "row 6, column 1 ('time'): times must increase (0 after 0)"),
 ])
 def test_errors_name_file_row_column(tmp_path, text, words):
     p = write(tmp_path, text)
     with pytest.raises(SignalError) as ei:
         read_trace_csv(p)
-    assert str(p) in str(ei.value)
+    assert str(ei.value).startswith(f"{p}: ")
     assert words in str(ei.value)
 
 
 def test_missing_file(tmp_path):
-    with pytest.raises(SignalError, match="cannot open"):
+    with pytest.raises(SignalError, match="nope.csv: no such file"):
         read_trace_csv(tmp_path / "nope.csv")
 
 

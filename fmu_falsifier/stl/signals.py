@@ -2,29 +2,15 @@
 
 from __future__ import annotations
 
-import difflib
 from collections.abc import Iterable, Mapping
 
 import numpy as np
 
 from ..errors import SignalError
+from ..names import closest
 from .ast import Formula, signal_names
 
-__all__ = ["check_signals", "suggest", "prepare"]
-
-
-def suggest(name: str, available: Iterable[str]) -> str | None:
-    """The closest available name (difflib; case-insensitive exact matches first), or None."""
-    avail = list(available)
-    for a in avail:
-        if a.lower() == name.lower():
-            return a
-    close = difflib.get_close_matches(name, avail, n=1, cutoff=0.6)
-    if close:
-        return close[0]
-    lowered = {a.lower(): a for a in avail}
-    close = difflib.get_close_matches(name.lower(), list(lowered), n=1, cutoff=0.6)
-    return lowered[close[0]] if close else None
+__all__ = ["check_signals", "prepare"]
 
 
 def check_signals(formula: Formula | str, available_names: Iterable[str]) -> None:
@@ -43,7 +29,7 @@ def check_signals(formula: Formula | str, available_names: Iterable[str]) -> Non
         return
     parts = []
     for n in missing:
-        s = suggest(n, avail)
+        s = closest(n, avail)
         parts.append(f"{n!r}" + (f" (did you mean {s!r}?)" if s else ""))
     listing = ", ".join(avail[:20]) + (f", ... ({len(avail)} in all)" if len(avail) > 20 else "")
     word = "signal" if len(missing) == 1 else "signals"

@@ -1,0 +1,161 @@
+"""Options and arguments shared by several commands: types, ``NAME=VALUE`` pairs, grids, inputs."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ..errors import SignalError
+from ..names import did_you_mean
+from ..trace import read_csv
+from .output import UsageError
+
+if TYPE_CHECKING:
+    from ..fmu import FmuSystem
+
+
+# -- argparse types ------------------------------------------------------------------------------
+
+def positive_float(s: str) -> float:
+    try:
+        v = float(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {s!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {s!r}")
+    return v
+
+
+def positive_int(s: str) -> int:
+    try:
+        v = int(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {s!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive whole number, got {s!r}")
+    return v
+
+
+def seed(s: str) -> int:
+    try:
+        v = int(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {s!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative whole number, got {s!r}")
+    return v
+
+
+# -- option groups -------------------------------------------------------------------------------
+
+def add_simulation_options(p: argparse.ArgumentParser) -> None:
+    """``FMU``, ``--input``, ``--start`` and ``--grid`` (simulate, linearize)."""
+    p.add_argument("fmu", metavar="FMU")
+    p.add_argument("--input", action="append", metavar="NAME=VALUE|NAME=FILE.csv",
+                   help="a constant input, or a CSV with a time column and a NAME column")
+    p.add_argument("--start", action="append", metavar="NAME=VALUE", help="a start value or parameter")
+    p.add_argument("--grid", type=positive_float, default=0.01, metavar="DT", help="grid step (0.01)")
+
+
+def add_isolate_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--isolate", nargs="?", type=positive_float, const=60.0, default=None,
+                   metavar="SECONDS", help="run the FMU in a supervised worker process; a crash or a call "
+                   "longer than SECONDS (60) is a failed evaluation, not the end of the run")
+
+
+def add_search_options(p: argparse.ArgumentParser, method: bool = True) -> None:
+    """``--method``, ``--seed``, budgets, ``--out``, ``--isolate``, ``--no-margin`` (run, check, experiment)."""
+    if method:
+        p.add_argument("--method", metavar="METHOD",
+                       help="override the spec's method (ur, sa, gd, ur+gd, sa+gd, ...)")
+    p.add_argument("--seed", type=seed, help="override the spec's seed")
+    p.add_argument("--max-sims", type=positive_int, metavar="N", help="simulation budget")
+    p.add_argument("--time-limit", type=positive_float, metavar="S", help="time budget (s)")
+    p.add_argument("--out", metavar="DIR", help="write the artifacts under DIR")
+    add_isolate_option(p)
+    p.add_argument("--no-margin", action="store_true",
+                   help="skip the linearized worst-case margin (two extra simulations)")
+
+
+# -- values --------------------------------------------------------------------------------------
+
+def assignments(option: str, items: Sequence[str] | None) -> list[tuple[str, str]]:
+    """``NAME=VALUE`` items as pairs."""
+    out = []
+    for item in items or ():
+        name, sep, value = item.partition("=")
+        if not sep or not name.strip() or not value.strip():
+            raise UsageError(f"{option} {item!r}: expected NAME=VALUE")
+        out.append((name.strip(), value.strip()))
+    return out
+
+
+def number(option: str, name: str, value: str) -> float:
+    try:
+        v = float(value)
+    except ValueError:
+        raise UsageError(f"{option} {name}={value}: expected a number") from None
+    if not math.isfinite(v):
+        raise UsageError(f"{option} {name}={value}: expected a finite number")
+    return v
+
+
+def check_names(option: str, names: Sequence[str], known: Sequence[str], what: str) -> None:
+    for n in names:
+        if n not in known:
+            raise UsageError(f"{option} {n}=...: the FMU has no {what} {n!r}{did_you_mean(n, known)}; "
+                             f"its {what}s are {', '.join(known) or 'none'}")
+
+
+def open_fmu(path: str) -> FmuSystem:
+    from ..fmu import FmuSystem
+    if not Path(path).is_file():
+        raise UsageError(f"{path}: no such FMU file")
+    return FmuSystem(path)
+
+
+def grid(stop: float, dt: float, extra: Sequence[float] = ()) -> np.ndarray:
+    """``0, dt, 2 dt, ..., stop`` (and the ``extra`` times)."""
+    if not (math.isfinite(stop) and stop > 0):
+        raise UsageError(f"--stop {stop:g}: expected a positive number of seconds")
+    if not (math.isfinite(dt) and 0 < dt <= stop):
+        raise UsageError(f"--grid {dt:g}: expected a positive step no longer than --stop")
+    n = int(round(stop / dt))
+    t = np.arange(n + 1, dtype=float) * dt
+    if t[-1] < stop - 1e-9 * stop:
+        t = np.append(t, stop)
+    t[-1] = stop if abs(t[-1] - stop) < 1e-9 * stop else t[-1]
+    return np.unique(np.concatenate([t, np.asarray(extra, dtype=float)]))
+
+
+def input_values(system: FmuSystem, items: Sequence[str] | None, times: np.ndarray) -> dict[str, Any]:
+    """``--input NAME=VALUE`` or ``--input NAME=FILE.csv`` (a ``time`` column and a ``NAME`` column)."""
+    out: dict[str, Any] = {}
+    pairs = assignments("--input", items)
+    check_names("--input", [n for n, _ in pairs], system.input_names, "input")
+    for name, value in pairs:
+        try:
+            out[name] = number("--input", name, value)
+            continue
+        except UsageError:
+            if not (value.lower().endswith(".csv") or Path(value).is_file()):
+                raise UsageError(f"--input {name}={value}: expected a number or a CSV file") from None
+        table = read_csv(value, steps=True, expected=f"time,{name}")
+        col = name if name in table.names else (table.names[0] if len(table.names) == 1 else None)
+        if col is None:
+            raise SignalError(f"{value}: row {table.header_line}: no column {name!r} "
+                              f"(columns: {', '.join(['time', *table.names])})")
+        table.require_span(float(times[0]), float(times[-1]))
+        out[name] = table.sample(times, [col])[0]
+    return out
+
+
+def start_values(system: FmuSystem, items: Sequence[str] | None) -> dict[str, float]:
+    pairs = assignments("--start", items)
+    check_names("--start", [n for n, _ in pairs], system.variable_names, "variable")
+    return {n: number("--start", n, v) for n, v in pairs}

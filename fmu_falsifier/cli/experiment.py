@@ -1,0 +1,84 @@
+"""``experiment SPEC --methods M,M --runs N``: a campaign of repeated runs, with its table."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from ..names import did_you_mean
+from ..report import safe_name
+from .arguments import add_search_options, positive_int
+from .output import EXIT_OK, PROG, UsageError, interactive, print_json, stdout
+from .run_commands import load
+
+
+def _methods(text: str) -> list[str]:
+    """``--methods ur,sa+gd`` as names the registry knows."""
+    from ..spec import known_methods
+
+    methods = [m.strip() for m in text.split(",") if m.strip()]
+    if not methods:
+        raise UsageError("--methods: expected a comma-separated list such as ur,sa+gd")
+    known = known_methods()
+    for m in methods:
+        if m not in known:
+            raise UsageError(f"--methods: unknown method {m!r}{did_you_mean(m, known)}; "
+                             f"expected {', '.join(known)}")
+    return methods
+
+
+def _progress_line(row: dict[str, Any], done: int, total: int) -> None:
+    rob = row.get("robustness")
+    sys.stderr.write(f"\r[{done}/{total}] {row.get('method')} run {row.get('run')}: "
+                     f"{'falsified' if row.get('falsified') else 'not falsified'}"
+                     f"{f', robustness {rob:.4g}' if isinstance(rob, float) else ''}\033[K")
+    sys.stderr.flush()
+
+
+def cmd_experiment(args: argparse.Namespace) -> int:
+    """Repeated runs of several methods on a spec (a campaign), with statistics."""
+    from .. import campaign
+    spec = load(args.spec, args)
+    methods = _methods(args.methods)
+    if args.runs < 1:
+        raise UsageError(f"--runs {args.runs}: expected a positive number")
+    if args.workers is not None and args.workers < 1:
+        raise UsageError(f"--workers {args.workers}: expected a positive number")
+    reqs = list(spec.requirement_names)
+    refs = [str(spec.path) if len(reqs) == 1 else f"{spec.path}#{r}" for r in reqs]
+    budget = spec.budget(max_simulations=args.max_sims, max_seconds=args.time_limit)
+    jobs = campaign.make_jobs(refs, methods, args.runs, budget=budget,
+                              base_seed=spec.seed if args.seed is None else args.seed,
+                              options={m: spec.strategy_options(m) for m in methods})
+    out = args.out or str(Path("out") / "experiments" / safe_name(spec.name))
+    progress = _progress_line if interactive() else None
+    result = campaign.run_campaign(jobs, out, workers=args.workers, dask_scheduler=args.dask_scheduler,
+                                   resume=args.resume, progress=progress)
+    if progress is not None:
+        sys.stderr.write("\n")
+    if args.json:
+        print_json({"table": result.table, "runs": len(result.rows), "jobs": len(jobs),
+                    "interrupted": result.interrupted, "skipped": result.skipped, "out": str(result.out_dir),
+                    "results": str(result.results_path)})
+    else:
+        stdout().write(result.markdown())
+        stdout().write(f"results: {result.results_path}\n")
+    if result.interrupted:
+        sys.stderr.write(f"{PROG}: interrupted by {result.interrupted}; run again with --resume to finish\n")
+        return 130
+    return EXIT_OK
+
+
+def register(sub: Any, common: argparse.ArgumentParser) -> None:
+    p = sub.add_parser("experiment", parents=[common], help="repeated runs of several methods")
+    p.add_argument("spec", metavar="SPEC")
+    p.add_argument("--methods", required=True, metavar="M,M,...")
+    p.add_argument("--runs", type=positive_int, required=True, metavar="N")
+    add_search_options(p, method=False)
+    p.add_argument("--workers", type=positive_int, metavar="N")
+    p.add_argument("--dask-scheduler", metavar="ADDRESS")
+    p.add_argument("--resume", action="store_true")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_experiment)

@@ -1,0 +1,147 @@
+"""``info``, ``simulate`` and ``linearize``: one FMU, no spec."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..trace import csv_text
+from .arguments import (
+    add_simulation_options,
+    grid,
+    input_values,
+    open_fmu,
+    positive_float,
+    start_values,
+)
+from .output import EXIT_OK, UsageError, interactive, print_json, stdout
+
+
+def cmd_info(args: argparse.Namespace) -> int:
+    """Describe an FMU: name, SHA-256, capabilities, inputs, outputs, states, parameters."""
+    system = open_fmu(args.fmu)
+    variables = {n: _var_dict(v) for n, v in system.variables.items()}
+    caps = _as_dict(system.capabilities)
+    doc = {"name": system.name, "path": str(args.fmu), "sha256": system.sha256,
+           "capabilities": caps, "inputs": list(system.input_names),
+           "outputs": list(system.output_names), "states": list(system.state_names),
+           "parameters": list(system.parameter_names), "variables": variables}
+    if args.json:
+        print_json(doc)
+        return EXIT_OK
+    from rich.console import Console
+    from rich.table import Table
+    tty = stdout().isatty()
+    console = Console(file=stdout(), no_color=not tty, width=None if tty else 160)
+    console.print(f"[bold]{system.name}[/bold]  {args.fmu}")
+    console.print(f"sha256 {system.sha256}")
+    console.print("capabilities: " + ", ".join(f"{k}={'yes' if v else 'no'}" for k, v in caps.items()))
+    for title, names in (("inputs", system.input_names), ("outputs", system.output_names),
+                         ("states", system.state_names), ("parameters", system.parameter_names)):
+        if not names:
+            console.print(f"{title}: none")
+            continue
+        table = Table(title=title, title_justify="left", box=None, pad_edge=False)
+        for col in ("name", "start", "min", "max", "unit", "description"):
+            table.add_column(col)
+        for n in names:
+            v = variables.get(n, {})
+            table.add_row(n, *(_cell(v.get(k)) for k in ("start", "min", "max", "unit", "description")))
+        console.print(table)
+    return EXIT_OK
+
+
+def _as_dict(obj: Any) -> dict[str, Any]:
+    if hasattr(obj, "as_dict"):
+        return obj.as_dict()
+    if isinstance(obj, dict):
+        return obj
+    return dict(vars(obj))
+
+
+def _var_dict(v: Any) -> dict[str, Any]:
+    d = _as_dict(v)
+    return {k: d.get(k) for k in ("causality", "variability", "start", "min", "max", "nominal", "unit",
+                                  "description", "type") if k in d}
+
+
+def _cell(v: Any) -> str:
+    return "" if v is None else (f"{v:g}" if isinstance(v, float) else str(v))
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    """Simulate with constant or tabulated inputs; CSV of time and every output."""
+    system = open_fmu(args.fmu)
+    times = grid(args.stop, args.grid)
+    inputs = input_values(system, args.input, times)
+    start = start_values(system, args.start)
+    trace = system.simulate(inputs, times, start=start, solver=args.solver, rtol=args.rtol, atol=args.atol)
+    text = csv_text(trace.times, trace.output_names, trace.outputs)
+    if args.csv:
+        Path(args.csv).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.csv).write_text(text, encoding="utf-8")
+        if interactive():
+            sys.stderr.write(f"wrote {len(trace.times)} rows to {args.csv}\n")
+    else:
+        stdout().write(text)
+    return EXIT_OK
+
+
+def cmd_linearize(args: argparse.Namespace) -> int:
+    """A, B, C, D at the given times along the trajectory of constant inputs."""
+    system = open_fmu(args.fmu)
+    at = [float(t) for t in (args.at or [0.0])]
+    for t in at:
+        if not (math.isfinite(t) and t >= 0):
+            raise UsageError(f"--at {t:g}: expected a non-negative time")
+    stop = max(max(at), args.grid)
+    times = grid(stop, args.grid, at)
+    inputs = input_values(system, args.input, times)
+    start = start_values(system, args.start)
+    trace = system.simulate(inputs, times, start=start)
+    lin = system.linearize(trace, times=at, method=args.method)
+    doc = {"times": [float(t) for t in lin.times], "states": list(lin.state_names),
+           "inputs": list(lin.input_names), "outputs": list(lin.output_names),
+           "A": lin.A.tolist(), "B": lin.B.tolist(), "C": lin.C.tolist(), "D": lin.D.tolist(),
+           "method": getattr(lin, "method", args.method)}
+    if args.json:
+        print_json(doc)
+        return EXIT_OK
+    np.set_printoptions(precision=6, suppress=False, linewidth=110)
+    out = [f"states {', '.join(lin.state_names)}; inputs {', '.join(lin.input_names)}; "
+           f"outputs {', '.join(lin.output_names)}; method {doc['method']}"]
+    for k, t in enumerate(lin.times):
+        out.append(f"\nt = {t:g}")
+        for m in ("A", "B", "C", "D"):
+            out.append(f"{m} =\n{np.array2string(getattr(lin, m)[k])}")
+    stdout().write("\n".join(out) + "\n")
+    return EXIT_OK
+
+
+def register(sub: Any, common: argparse.ArgumentParser) -> None:
+    """Add ``info``, ``simulate`` and ``linearize`` to the subcommands ``sub``."""
+    p = sub.add_parser("info", parents=[common], help="describe an FMU")
+    p.add_argument("fmu", metavar="FMU")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_info)
+
+    p = sub.add_parser("simulate", parents=[common], help="simulate an FMU; CSV of time and every output")
+    add_simulation_options(p)
+    p.add_argument("--stop", type=positive_float, required=True, metavar="T", help="stop time (s)")
+    p.add_argument("--csv", metavar="OUT", help="write the CSV here (default: standard output)")
+    p.add_argument("--solver", choices=("rk4", "cvode"), default="cvode")
+    p.add_argument("--rtol", type=positive_float, default=1e-8)
+    p.add_argument("--atol", type=positive_float, default=1e-10)
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("linearize", parents=[common], help="A, B, C, D along a trajectory")
+    add_simulation_options(p)
+    p.add_argument("--at", action="append", type=float, metavar="T", help="a time to linearize at (0)")
+    p.add_argument("--method", choices=("auto", "directional", "fd"), default="auto")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_linearize)

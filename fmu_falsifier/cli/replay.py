@@ -1,0 +1,95 @@
+"""``replay SPEC COUNTEREXAMPLE.csv``: re-simulate a counterexample at tight tolerance."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ..errors import SignalError
+from ..report import RESULT_FILE, read_counterexample, robustness_document
+from .arguments import add_isolate_option, assignments, number
+from .output import EXIT_OK, print_json, stdout
+from .robustness import robustness_line
+from .run_commands import load, requirements
+
+if TYPE_CHECKING:
+    from ..spec import Spec
+
+
+def check_in_ranges(path: str, problem: Any, w: np.ndarray) -> None:
+    """A counterexample must lie in the spec's input box: one outside it proves nothing."""
+    lo, hi = problem.inputs.lower, problem.inputs.upper
+    tol = 1e-9 * np.maximum(1.0, np.maximum(np.abs(lo), np.abs(hi)))
+    for i, name in enumerate(problem.inputs.names):
+        bad = np.nonzero((w[i] < lo[i] - tol[i]) | (w[i] > hi[i] + tol[i]))[0]
+        if len(bad):
+            k = int(bad[0])
+            raise SignalError(f"{path}: input {name!r} at t={problem.times[k]:g} is {w[i, k]:g}, which lies "
+                              f"outside the spec's range [{lo[i]:g}, {hi[i]:g}]")
+
+
+def replay_start(args: argparse.Namespace, result_file: Path) -> dict[str, float]:
+    """Searched start values: ``--start``, else those of a ``result.json`` beside the CSV."""
+    start: dict[str, float] = {}
+    if result_file.is_file():
+        try:
+            stored = json.loads(result_file.read_text(encoding="utf-8")).get("start", {})
+            start.update({k: float(v) for k, v in stored.items() if isinstance(v, (int, float))})
+        except (OSError, ValueError, AttributeError):
+            pass
+    for n, v in assignments("--start", args.start):
+        start[n] = number("--start", n, v)
+    return start
+
+
+def _plot(path: str, spec: Spec, trace: Any, requirement: str, rob: Any, source: str) -> None:
+    from ..plots import plot_signals
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    plot_signals(path, trace, spec.requirement(requirement).requirement().formula, rob,
+                 title=f"{spec.name}/{requirement} replayed from {Path(source).name}")
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    """Re-simulate a counterexample CSV at tight tolerance and print each requirement's robustness."""
+    from .. import stl
+    from ..problem import Candidate
+
+    spec = load(args.spec, args)
+    names = requirements(spec, args.requirement)
+    problem = spec.problem(names[0])
+    w = read_counterexample(args.counterexample, problem.inputs.names, problem.times)
+    check_in_ranges(args.counterexample, problem, w)
+    start = replay_start(args, Path(args.counterexample).with_name(RESULT_FILE))
+    x0 = np.array([start.get(r.name, r.start) for r in problem.initial.ranges], dtype=float)
+    trace = problem.simulate(Candidate(x0, w, origin="replay"), spec.confirmation)
+    results = {n: stl.robustness(spec.requirement(n).requirement().formula, trace) for n in names}
+    worst = min(results, key=lambda n: float(results[n].value))
+    if args.plot:
+        _plot(args.plot, spec, trace, worst, results[worst], args.counterexample)
+    if args.json:
+        per = {n: {**robustness_document(r), "falsified": float(r.value) < 0} for n, r in results.items()}
+        print_json({**per[worst], "falsified": any(p["falsified"] for p in per.values()),
+                    "requirement": worst, "requirements": per,
+                    "solver": {"solver": spec.confirmation.solver, "rtol": spec.confirmation.rtol,
+                               "atol": spec.confirmation.atol}})
+    else:
+        for n, r in results.items():
+            verdict = "FALSIFIED" if float(r.value) < 0 else "held"
+            stdout().write(f"{verdict}\t{spec.name}/{n}\t{robustness_line(r)}\n")
+    return EXIT_OK
+
+
+def register(sub: Any, common: argparse.ArgumentParser) -> None:
+    p = sub.add_parser("replay", parents=[common], help="re-simulate a counterexample at tight tolerance")
+    p.add_argument("spec", metavar="SPEC")
+    p.add_argument("counterexample", metavar="COUNTEREXAMPLE.csv")
+    p.add_argument("--requirement", action="append", metavar="NAME", help="only this requirement")
+    p.add_argument("--start", action="append", metavar="NAME=VALUE", help="a searched start value")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--plot", metavar="FILE", help="PNG of the requirement's signals")
+    add_isolate_option(p)
+    p.set_defaults(func=cmd_replay)

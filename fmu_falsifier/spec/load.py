@@ -1,0 +1,368 @@
+"""Loading a spec file: read the TOML, check every section, report every problem at once.
+
+Each section has its own reader below (the FMU, the horizon and grid, the seed, ``[simulation]``
+and ``[confirmation]``, ``[inputs.*]``, ``[initial]`` and ``[parameters]``, ``[requirements.*]``,
+``[search]``, ``[budget]``); they all write their problems into one :class:`Checker`, and
+:func:`load_spec` raises one :class:`~fmu_falsifier.errors.SpecError` listing them all.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import tomllib
+
+from ..errors import FalsifierError, SpecError, StlSyntaxError
+from ..names import did_you_mean
+from ..problem import TIGHT, SimulationOptions
+from ..signals import InputRange
+from .checker import Checker, is_number, toml_text, type_name
+from .model import InputSpec, RequirementSpec, Spec
+
+if TYPE_CHECKING:
+    from ..fmu import FmuSystem
+
+#: The search methods the CLI documents; the registry may know more (they are accepted too).
+METHODS = ("ur", "sa", "gd", "ur+gd", "sa+gd", "cmaes", "cmaes+gd")
+#: Input parameterizations: ``grid`` is the free-form signal on the simulation grid (held per step).
+PARAMETERIZATIONS = ("grid", "hold", "linear", "pchip")
+SOLVERS = ("rk4", "cvode", "radau", "lsoda")
+
+TOP_KEYS = ("name", "description", "fmu", "horizon", "grid", "seed", "simulation", "confirmation",
+            "inputs", "initial", "parameters", "requirements", "search", "budget")
+SIM_KEYS = ("solver", "rtol", "atol", "substeps")
+INPUT_KEYS = ("range", "nominal", "parameterization", "control_points", "varying_times", "min_step",
+              "description")
+REQ_KEYS = ("formula", "description")
+SEARCH_KEYS = ("method", "options")
+BUDGET_KEYS = ("max_simulations", "max_seconds", "max_linearizations")
+#: Most grid points a spec may ask for.
+MAX_GRID_POINTS = 10_000_000
+
+
+def load_spec(path: str | Path, *, system: FmuSystem | None = None, opener: Any = None) -> Spec:
+    """Read and validate a spec file; raise :class:`SpecError` listing every problem found.
+
+    ``system`` lets a caller pass an already opened FMU (then ``fmu`` is still resolved, but not
+    reopened); ``opener(path)`` opens the FMU instead of ``FmuSystem`` (e.g.
+    ``functools.partial(IsolatedSystem, timeout=60)`` to run it in a supervised worker process).
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise SpecError(str(path), ["no such spec file"]) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SpecError(str(path), [f"cannot read the spec file: {exc}"]) from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SpecError(str(path), [f"not valid TOML: {exc}"]) from None
+    return _validate(path, text, data, system, opener)
+
+
+def _validate(path: Path, text: str, data: dict[str, Any], system: Any, opener: Any = None) -> Spec:
+    """Every section checked into one :class:`Checker`; the :class:`Spec`, or a SpecError listing all."""
+    c = Checker(text)
+    c.keys("", data, TOP_KEYS)
+    name = c.string("", data, "name", path.stem) or path.stem
+    description = c.string("", data, "description", "") or ""
+    fmu_rel, fmu_path, system = _fmu(c, path, data, system, opener)
+    horizon, grid = _horizon_and_grid(c, data)
+    seed = _seed(c, data)
+    simulation = _sim_options(c, data, "simulation", SimulationOptions())
+    confirmation = _sim_options(c, data, "confirmation", TIGHT)
+    inputs = _inputs(c, data, system, grid, horizon)
+    fixed, searched = _start_values(c, data, system)
+    variables = tuple(system.variable_names) if system is not None else None
+    requirements = _requirements(c, data, variables, horizon, grid)
+    method, options = _search(c, data)
+    max_sims, max_secs, max_lins = _budget(c, data)
+    if c.problems:
+        raise SpecError(str(path), c.problems)
+    assert horizon is not None and grid is not None and fmu_rel is not None
+    return Spec(path=path, name=name, description=description, fmu_path=fmu_path, horizon=float(horizon),
+                grid=float(grid), inputs=tuple(inputs), fixed_start=fixed, searched_start=tuple(searched),
+                requirements=tuple(requirements), simulation=simulation, confirmation=confirmation,
+                method=method, method_options=dict(options), max_simulations=_int(max_sims),
+                max_seconds=None if max_secs is None else float(max_secs), max_linearizations=_int(max_lins),
+                seed=seed, data=data, text=text, _system=system)
+
+
+def _fmu(c: Checker, path: Path, data: dict[str, Any], system: Any, opener: Any,
+         ) -> tuple[str | None, Path, Any]:
+    """``fmu``: the path (relative to the spec file) and the opened FMU (``None`` if it cannot open)."""
+    fmu_rel = c.string("", data, "fmu", required=True)
+    fmu_path = (path.parent / fmu_rel).resolve() if fmu_rel else path.parent
+    if fmu_rel is not None and system is None:
+        if not fmu_path.is_file():
+            c.add("", "fmu", f"no such file {fmu_path} (the path is relative to the spec file)", fmu_rel)
+        else:
+            try:
+                from ..fmu import FmuSystem
+                system = (opener or FmuSystem)(str(fmu_path))
+            except FalsifierError as exc:
+                c.add("", "fmu", f"cannot open the FMU: {exc}", fmu_rel)
+    return fmu_rel, fmu_path, system
+
+
+def _horizon_and_grid(c: Checker, data: dict[str, Any]) -> tuple[float | None, float | None]:
+    """``horizon`` and ``grid``: positive, a whole number of grid steps, not too many."""
+    horizon = c.number("", data, "horizon", required=True, positive=True)
+    grid = c.number("", data, "grid", 0.01, positive=True)
+    if horizon is not None and grid is not None and not horizon / grid <= MAX_GRID_POINTS:
+        c.add("", "grid", f"{toml_text(horizon / grid)} grid steps is too many (at most {MAX_GRID_POINTS})",
+              grid)
+        horizon = None
+    if horizon is not None and grid is not None:
+        n = round(horizon / grid)
+        if grid > horizon:
+            c.add("", "grid", f"the grid step must not exceed the horizon ({toml_text(horizon)})", grid)
+        elif abs(n * grid - horizon) > 1e-9 * max(1.0, horizon):
+            c.add("", "horizon", f"must be a whole number of grid steps (grid = {toml_text(grid)}; "
+                  f"{toml_text(n * grid)} would be)", horizon)
+        elif n + 1 > MAX_GRID_POINTS:
+            c.add("", "grid", f"{n + 1} grid points is too many", grid)
+    return horizon, grid
+
+
+def _seed(c: Checker, data: dict[str, Any]) -> int | None:
+    """``seed``: a non-negative integer (0 when absent)."""
+    if "seed" not in data:
+        return 0
+    s = data["seed"]
+    if not isinstance(s, int) or isinstance(s, bool) or s < 0:
+        c.add("", "seed", f"expected a non-negative integer, found {type_name(s)}", s)
+        return None
+    return s
+
+
+def _inputs(c: Checker, data: dict[str, Any], system: Any, grid: float | None,
+            horizon: float | None) -> list[InputSpec]:
+    """``[inputs.NAME]`` tables: each an input of the FMU, with its range and parameterization."""
+    inputs: list[InputSpec] = []
+    inputs_known: tuple[str, ...] = tuple(system.input_names) if system is not None else ()
+    variables: tuple[str, ...] = tuple(system.variable_names) if system is not None else ()
+    inputs_table = c.table("", data, "inputs")
+    if "inputs" not in data:
+        c.add("", None, "missing [inputs.NAME] table(s): the inputs to search")
+    for iname, idata in inputs_table.items():
+        tname = f"inputs.{iname}"
+        if not isinstance(idata, dict):
+            c.add("inputs", iname, f"expected a table [inputs.{iname}], found {type_name(idata)}", idata)
+            continue
+        if system is not None and iname not in inputs_known:
+            if iname in variables:
+                c.add(tname, None, f"{iname!r} is not an input of the FMU (its causality is "
+                      f"{_causality(system, iname)}); inputs are {', '.join(inputs_known) or 'none'}",
+                      line=c.locator.line(tname))
+            else:
+                c.add(tname, None, f"the FMU has no input {iname!r}{did_you_mean(iname, inputs_known)}; "
+                      f"its inputs are {', '.join(inputs_known) or 'none'}", line=c.locator.line(tname))
+        inputs.append(_input(c, tname, iname, idata, grid, horizon))
+    return inputs
+
+
+def _start_values(c: Checker, data: dict[str, Any], system: Any) -> tuple[dict[str, float], list[InputRange]]:
+    """``[initial]`` and ``[parameters]``: a number is fixed, ``[lower, upper]`` is searched."""
+    fixed: dict[str, float] = {}
+    searched: list[InputRange] = []
+    variables: tuple[str, ...] = tuple(system.variable_names) if system is not None else ()
+    for table in ("initial", "parameters"):
+        tdata = c.table("", data, table)
+        allowed = (tuple(system.state_names) if table == "initial" else tuple(system.parameter_names)) \
+            if system is not None else ()
+        for vname, v in tdata.items():
+            if system is not None and vname not in variables:
+                c.add(table, vname, f"the FMU has no variable {vname!r}"
+                      f"{did_you_mean(vname, allowed or variables)}")
+            elif system is not None and table == "parameters" and vname not in allowed:
+                c.add(table, vname, f"{vname!r} is not a parameter of the FMU (its causality is "
+                      f"{_causality(system, vname)}); set states under [initial]")
+            if is_number(v):
+                if not math.isfinite(v):
+                    c.add(table, vname, "expected a finite number", v)
+                else:
+                    fixed[vname] = float(v)
+            elif isinstance(v, list):
+                iv = c.interval(table, vname, v)
+                if iv is not None:
+                    searched.append(InputRange(vname, iv[0], iv[1]))
+            else:
+                c.add(table, vname, f"expected a number (fixed) or [lower, upper] (searched), "
+                      f"found {type_name(v)}", v)
+    return fixed, searched
+
+
+def _search(c: Checker, data: dict[str, Any]) -> tuple[str, dict[str, Any]]:
+    """``[search]``: the method (default ``sa+gd``) and its options."""
+    search = c.table("", data, "search")
+    c.keys("search", search, SEARCH_KEYS)
+    method = c.string("search", search, "method", "sa+gd", choices=known_methods()) or "sa+gd"
+    options = search.get("options", {})
+    if not isinstance(options, dict):
+        c.add("search", "options", f"expected a table, found {type_name(options)}", options)
+        options = {}
+    return method, options
+
+
+def _budget(c: Checker, data: dict[str, Any]) -> tuple[float | None, float | None, float | None]:
+    """``[budget]``: simulations, seconds, linearizations (1000 simulations when neither of the first two)."""
+    budget = c.table("", data, "budget")
+    c.keys("budget", budget, BUDGET_KEYS)
+    max_sims = c.number("budget", budget, "max_simulations", None, positive=True, integer=True)
+    max_secs = c.number("budget", budget, "max_seconds", None, positive=True)
+    max_lins = c.number("budget", budget, "max_linearizations", None, positive=True, integer=True)
+    if "max_simulations" not in budget and "max_seconds" not in budget:
+        max_sims = 1000
+    return max_sims, max_secs, max_lins
+
+
+def _int(v: float | None) -> int | None:
+    return None if v is None else int(v)
+
+
+def _causality(system: Any, name: str) -> str:
+    info = system.variables.get(name) if hasattr(system, "variables") else None
+    return str(getattr(info, "causality", None) or (info.get("causality") if isinstance(info, dict) else "?"))
+
+
+def known_methods() -> tuple[str, ...]:
+    """The search methods a spec may name: the documented ones and whatever the registry knows."""
+    try:
+        from ..search import registry
+    except ImportError:
+        return METHODS
+    names = getattr(registry, "METHODS", None) or getattr(registry, "STRATEGIES", None)
+    if callable(getattr(registry, "available", None)):
+        names = registry.available()
+    return tuple(dict.fromkeys([*METHODS, *(names or ())]))
+
+
+def _sim_options(c: Checker, data: dict[str, Any], table: str,
+                 default: SimulationOptions) -> SimulationOptions:
+    t = c.table("", data, table)
+    c.keys(table, t, SIM_KEYS)
+    solver = c.string(table, t, "solver", default.solver, choices=SOLVERS) or default.solver
+    rtol = c.number(table, t, "rtol", default.rtol, positive=True)
+    atol = c.number(table, t, "atol", default.atol, positive=True)
+    substeps = c.number(table, t, "substeps", default.substeps, positive=True, integer=True)
+    return SimulationOptions(solver=solver, rtol=float(rtol or default.rtol),
+                             atol=float(atol or default.atol),
+                             substeps=int(substeps or default.substeps))
+
+
+def _input(c: Checker, table: str, name: str, d: dict[str, Any], grid: float | None,
+           horizon: float | None) -> InputSpec:
+    c.keys(table, d, INPUT_KEYS)
+    lo, hi, valid = 0.0, 1.0, False
+    if "range" not in d:
+        c.add(table, "range", "missing (required): [lower, upper]")
+    else:
+        iv = c.interval(table, "range", d["range"])
+        if iv is not None:
+            (lo, hi), valid = iv, True
+    nominal = c.number(table, d, "nominal", None)
+    if nominal is not None and valid and not lo <= nominal <= hi:
+        c.add(table, "nominal", f"must lie in the range [{toml_text(lo)}, {toml_text(hi)}]", nominal)
+        nominal = None
+    kind = c.string(table, d, "parameterization", "grid", choices=PARAMETERIZATIONS) or "grid"
+    cps = c.number(table, d, "control_points", None, positive=True, integer=True)
+    varying = d.get("varying_times", False)
+    if not isinstance(varying, bool):
+        c.add(table, "varying_times", f"expected true or false, found {type_name(varying)}", varying)
+        varying = False
+    min_step = c.number(table, d, "min_step", None, positive=True)
+    if kind == "grid":
+        for k in ("control_points", "varying_times", "min_step"):
+            if k in d:
+                c.add(table, k, 'only for parameterization = "hold", "linear" or "pchip" (the "grid" '
+                      "input has one value per grid step)", d[k])
+    else:
+        if "control_points" not in d:
+            c.add(table, "control_points",
+                  f'missing: parameterization = "{kind}" needs a number of control points')
+        elif cps is not None and grid is not None and horizon is not None and cps > round(horizon / grid) + 1:
+            c.add(table, "control_points",
+                  f"more control points than grid points ({round(horizon / grid) + 1})",
+                  cps)
+        if min_step is not None and not varying:
+            c.add(table, "min_step", "only with varying_times = true", min_step)
+        if (min_step is not None and cps is not None and horizon is not None and kind == "hold"
+                and (cps - 1) * min_step > horizon):
+            c.add(table, "min_step", f"{cps} pieces at least {toml_text(min_step)} s apart do not fit in the "
+                  f"horizon of {toml_text(horizon)} s", min_step)
+    desc = c.string(table, d, "description", "") or ""
+    return InputSpec(name, lo, hi, None if nominal is None else float(nominal), kind,
+                     None if cps is None else int(cps), bool(varying),
+                     None if min_step is None else float(min_step), desc)
+
+
+def _requirements(c: Checker, data: dict[str, Any], variables: tuple[str, ...] | None,
+                  horizon: float | None, grid: float | None) -> list[RequirementSpec]:
+    reqs: list[RequirementSpec] = []
+    table = c.table("", data, "requirements")
+    if "requirements" not in data:
+        c.add("", None, "missing [requirements.NAME] table(s): at least one requirement")
+    elif not table:
+        c.add("requirements", None, "no requirement: add a [requirements.NAME] table with a formula")
+    for rname, rd in table.items():
+        tname = f"requirements.{rname}"
+        if not isinstance(rd, dict):
+            c.add("requirements", rname, f"expected a table [requirements.{rname}] with a formula, "
+                  f"found {type_name(rd)}", rd)
+            continue
+        c.keys(tname, rd, REQ_KEYS)
+        text = c.string(tname, rd, "formula", required=True)
+        desc = c.string(tname, rd, "description", "") or ""
+        if text is None:
+            continue
+        parsed = _check_formula(c, tname, text, variables, horizon, grid)
+        reqs.append(RequirementSpec(rname, text, desc, parsed))
+    return reqs
+
+
+def _check_formula(c: Checker, table: str, text: str, variables: tuple[str, ...] | None,
+                   horizon: float | None, grid: float | None) -> Any:
+    from .. import stl
+    try:
+        formula = stl.parse(text)
+    except StlSyntaxError as exc:
+        first = str(exc).splitlines()[0]
+        detail = "\n      ".join(str(exc).splitlines()[1:])
+        c.add(table, "formula", f"STL syntax error at {first}" + (f"\n      {detail}" if detail else ""))
+        return None
+    except FalsifierError as exc:
+        c.add(table, "formula", f"invalid STL: {exc}")
+        return None
+    if variables is not None:
+        for sig in _formula_signals(formula):
+            if sig not in variables:
+                c.add(table, "formula", f"unknown signal {sig!r}{did_you_mean(sig, variables)}; the FMU's "
+                      f"variables are {_few(variables)}")
+    if horizon is not None:
+        from ..stl.ast import horizon as formula_horizon
+        need = float(formula_horizon(formula))
+        if math.isfinite(need) and need > horizon + 1e-9:
+            c.add(table, "formula", f"the formula needs a horizon of {need:g} s but the spec's horizon is "
+                  f"{horizon:g} s")
+    return formula
+
+
+def _few(names: tuple[str, ...], n: int = 12) -> str:
+    return ", ".join(names[:n]) + (f", ... ({len(names)} in all)" if len(names) > n else "")
+
+
+def _formula_signals(formula: Any) -> list[str]:
+    """The signal names a formula reads, in order of first appearance."""
+    from ..stl import ast
+    return list(ast.signal_names(formula))
+
+
+def load_specs(paths: Iterable[str | Path]) -> list[Spec]:
+    """Load several specs; raise one :class:`SpecError` per file with problems (the first)."""
+    return [load_spec(p) for p in paths]
+

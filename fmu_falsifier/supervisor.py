@@ -217,7 +217,9 @@ class Supervised:
         return ProcessLost(status.reason, status)
 
     def send(self, message: Any) -> None:
-        """Send ``message``; :class:`ProcessLost` when the child is gone."""
+        """Send ``message``; :class:`ProcessLost` when the child is gone (or was stopped)."""
+        if self.closed:
+            raise self.lost(0.0)
         try:
             self.conn.send(message)
         except (BrokenPipeError, ConnectionResetError, EOFError):

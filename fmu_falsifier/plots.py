@@ -59,18 +59,8 @@ def plot_signals(path: str | Path, trace: Trace, formula: Any, robustness: Any =
     from .stl import ast
 
     names = signals or [s for s in ast.signal_names(formula) if s in trace] or list(trace.output_names)
-    thresholds: dict[str, list[tuple[float, str]]] = {}
-    pairs: dict[tuple[str, str], tuple[Any, Any]] = {}
-    for p in ast.predicates(formula):
-        lhs, rhs = p.lhs, p.rhs
-        if ast.is_constant(lhs) and not ast.is_constant(rhs):
-            lhs, rhs = rhs, lhs
-        if isinstance(lhs, ast.Signal) and ast.is_constant(rhs):
-            thresholds.setdefault(lhs.name, []).append((ast.constant_value(rhs), str(p)))
-        elif not ast.is_constant(lhs) and (str(rhs), str(lhs)) not in pairs:
-            pairs.setdefault((str(lhs), str(rhs)), (lhs, rhs))
+    thresholds, pairs = _comparisons(ast, formula)
     t_crit = _finite(getattr(robustness, "critical_time", None))
-    crit_pred = getattr(robustness, "critical_predicate_text", None)
     panels = len(names) + len(pairs)
     fig, axes = plt.subplots(panels, 1, figsize=(_W, 1.0 + 2.2 * panels), sharex=True, squeeze=False)
     values = {n: trace[n] for n in trace.names}
@@ -88,32 +78,57 @@ def plot_signals(path: str | Path, trace: Trace, formula: Any, robustness: Any =
         ax.set_ylabel(name)
         ax.grid(alpha=0.3)
     for j, ((ltext, rtext), (lhs, rhs)) in enumerate(pairs.items(), start=len(names)):
-        ax = axes[j, 0]
         y = _eval(ast, lhs, values, len(trace.times))
-        r = _eval(ast, rhs, values, len(trace.times))
-        ax.plot(trace.times, y, color="tab:blue", lw=1.2, label=ltext)
-        ax.plot(trace.times, r, color="tab:red", ls=":", lw=1.4, label=rtext)
-        top = float(np.nanmax(np.abs(r))) if np.isfinite(r).any() else 0.0
-        if top > 0 and np.nanmin(y) >= 0 and np.nanmin(r) >= 0 and np.nanmax(y) > 10 * top:
-            ax.set_yscale("symlog", linthresh=top)   # keep the threshold visible under large excursions
-        _mark(ax, trace.times, y, t_crit, k_crit, window)
-        ax.legend(fontsize=8, loc="upper right")
-        ax.set_ylabel("predicate")
-        ax.grid(alpha=0.3)
+        _pair_panel(axes[j, 0], trace.times, y, _eval(ast, rhs, values, len(trace.times)), ltext, rtext)
+        _mark(axes[j, 0], trace.times, y, t_crit, k_crit, window)
     axes[-1, 0].set_xlabel("time [s]")
-    rob_value = _finite(getattr(robustness, "value", None))
+    fig.suptitle(_signals_title(title, robustness, t_crit, window), fontsize=10)
+    return _save(fig, path)
+
+
+def _comparisons(ast: Any, formula: Any) -> tuple[dict[str, list[tuple[float, str]]],
+                                                  dict[tuple[str, str], tuple[Any, Any]]]:
+    """The formula's predicates: signal-against-constant thresholds, and other compared pairs."""
+    thresholds: dict[str, list[tuple[float, str]]] = {}
+    pairs: dict[tuple[str, str], tuple[Any, Any]] = {}
+    for p in ast.predicates(formula):
+        lhs, rhs = p.lhs, p.rhs
+        if ast.is_constant(lhs) and not ast.is_constant(rhs):
+            lhs, rhs = rhs, lhs
+        if isinstance(lhs, ast.Signal) and ast.is_constant(rhs):
+            thresholds.setdefault(lhs.name, []).append((ast.constant_value(rhs), str(p)))
+        elif not ast.is_constant(lhs) and (str(rhs), str(lhs)) not in pairs:
+            pairs.setdefault((str(lhs), str(rhs)), (lhs, rhs))
+    return thresholds, pairs
+
+
+def _pair_panel(ax: Any, times: np.ndarray, y: np.ndarray, r: np.ndarray, ltext: str, rtext: str) -> None:
+    """Both sides of a comparison over time (symlog when the left side dwarfs the threshold)."""
+    ax.plot(times, y, color="tab:blue", lw=1.2, label=ltext)
+    ax.plot(times, r, color="tab:red", ls=":", lw=1.4, label=rtext)
+    top = float(np.nanmax(np.abs(r))) if np.isfinite(r).any() else 0.0
+    if top > 0 and np.nanmin(y) >= 0 and np.nanmin(r) >= 0 and np.nanmax(y) > 10 * top:
+        ax.set_yscale("symlog", linthresh=top)   # keep the threshold visible under large excursions
+    ax.legend(fontsize=8, loc="upper right")
+    ax.set_ylabel("predicate")
+    ax.grid(alpha=0.3)
+
+
+def _signals_title(title: str, robustness: Any, t_crit: float | None,
+                   window: tuple[float, float] | None) -> str:
     import textwrap
     head = "\n".join(textwrap.wrap(title, 110)) if title else "requirement signals"
+    rob_value = _finite(getattr(robustness, "value", None))
     if rob_value is not None:
         head += f"\nrobustness {rob_value:.4g}"
         if t_crit is not None:
             head += f", decided at t = {t_crit:g} s (orange)"
+        crit_pred = getattr(robustness, "critical_predicate_text", None)
         if crit_pred:
             head += f" by {crit_pred}"
         if window is not None:
             head += f"; grey: the window [{window[0]:g}, {window[1]:g}] s"
-    fig.suptitle(head, fontsize=10)
-    return _save(fig, path)
+    return head
 
 
 def _mark(ax: Any, times: np.ndarray, y: np.ndarray, t_crit: float | None, k: int | None,

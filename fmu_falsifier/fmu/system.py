@@ -18,7 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import FmuError, SignalError, did_you_mean
+from ..errors import FmuError, SignalError
+from ..names import did_you_mean
 from ..trace import Trace
 from . import jacobian
 from .archive import open_archive

@@ -25,7 +25,10 @@ class Trace:
     """A simulated trajectory: every state, output and input sampled on ``times``.
 
     ``stages`` holds what a fixed-step integrator needs for its exact (discrete) adjoint; it is
-    ``None`` for adaptive solvers and co-simulation.
+    ``None`` for adaptive solvers and co-simulation. ``events`` are the times of the events the
+    simulation handled (state events between grid points included; the samples at an event
+    instant are the values after it). ``termination`` says why the trace ends before the
+    requested stop time (the model asked to terminate), else ``None``.
     """
 
     times: np.ndarray
@@ -37,6 +40,8 @@ class Trace:
     input_names: tuple[str, ...] = ()
     stages: object | None = field(default=None, compare=False, repr=False)
     info: Mapping[str, object] = field(default_factory=dict, compare=False, repr=False)
+    events: tuple[float, ...] = field(default=(), compare=False, repr=False)
+    termination: str | None = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
         n = len(self.times)

@@ -1,15 +1,32 @@
 """The harness-owned time stepping: model exchange (fixed-step RK4 or CVode) and co-simulation.
 
 Inputs are held constant over each grid interval (``u(t) = w[:, k]`` on ``[t_k, t_{k+1})``),
-so the grid points are the only places inputs change; time events inside an interval split it
-and are handled exactly. Outputs are recorded at every grid point after the inputs of that
-point are set (right limits). Optionally the Jacobians ``[[A, B], [C, D]]`` are taken during the
-run at chosen grid points and, for RK4, at every stage (what the exact discrete adjoint needs):
-taken in the loop, they see the FMU's discrete state exactly as the simulation did.
+so the grid points are the only places inputs change. Optionally the Jacobians
+``[[A, B], [C, D]]`` are taken during the run at chosen grid points and, for RK4, at every stage
+(what the exact discrete adjoint needs): taken in the loop, they see the FMU's discrete state
+exactly as the simulation did.
+
+Events follow FMI 2.0 model exchange as ``fmpy.simulate_fmu`` does (see :mod:`.events`):
+
+* time events inside a grid interval split it; state events (an event indicator changing sign)
+  are located inside the step (RK4: Brent's method on the re-run step, to
+  ``events.ROOT_RTOL``; CVode: its own root finding) and cut it there; after every integrator
+  step that ends on a grid point or an event, ``fmi2CompletedIntegratorStep`` may ask for a
+  step event. Each event is one event iteration; integration then continues to the grid point.
+* **What the grid records at an event instant**: the values *after* the event (right limits),
+  as fmpy records them. An event located on a grid point (a time event there, a crossing at
+  the end of the last step, a step event there, an input change there that moves an indicator
+  across zero) is handled after that point's inputs are set and before it is recorded. Events
+  between grid points are not recorded as samples; their times are in ``RunResult.events``.
+  So the STL monitor sees right limits at the grid points.
+* ``terminateSimulation`` (from the event iteration or the completed step) ends the run: the
+  result keeps the grid points recorded before it and says why in ``RunResult.termination``
+  (fmpy's result ends at the same row).
 """
 
 from __future__ import annotations
 
+import bisect
 import ctypes
 import math
 from dataclasses import dataclass, field
@@ -17,7 +34,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import FmuError
-from . import jacobian
+from . import events, jacobian
+from .events import Event, IndicatorWatch
 
 EVENT_EPS = 1e-9
 
@@ -46,7 +64,8 @@ class RunResult:
     outputs: np.ndarray
     jac: dict[int, np.ndarray] = field(default_factory=dict)
     stages: object | None = None
-    events: list[tuple[float, bool]] = field(default_factory=list)
+    events: list[Event] = field(default_factory=list)
+    termination: str | None = None  # why the run ended early (terminateSimulation), else None
 
 
 @dataclass
@@ -57,6 +76,9 @@ class Stages:
     h: np.ndarray                 # (n-1,) substep length of each grid interval
     jac: np.ndarray               # (n-1, m, 4, nx+ny, nx+nu)
     state_jumps: list[int]        # grid intervals where an event changed the continuous states
+    # (grid interval, event time) of state events that cut a substep: that substep's stage
+    # Jacobians are those of the uncut trial step, so the exact adjoint is not exact there
+    state_events: list[tuple[int, float]] = field(default_factory=list)
 
 
 class MeLoop:
@@ -115,6 +137,12 @@ class MeLoop:
 
     # the run ---------------------------------------------------------------------------------
     def run(self, req: RunRequest, x0: np.ndarray, next_event: float | None) -> RunResult:
+        """Simulate on ``req.times`` from the initialized instance; see the module docstring.
+
+        With event indicators (``numberOfEventIndicators > 0``) every step is watched for a
+        crossing (:meth:`_segment`); without them the stepping is exactly the plain one.
+        Step events and ``terminateSimulation`` are honoured in both cases.
+        """
         times, w = req.times, req.w
         n, nx = len(times), self.buf.nx
         ny = self.buf.ny
@@ -128,8 +156,13 @@ class MeLoop:
             stages = Stages(m, np.diff(times) / m, np.empty((n - 1, m, 4, nx + ny, nx + self.buf.nu)), [])
             res.stages = stages
         cvode = _Cvode(self, x, times[0], req) if req.solver == "cvode" else None
+        watching = self.buf.nz > 0
+        self.watch, self.termination, self.event_cause = None, None, None
         jumps = np.ones(n, bool)
         jumps[1:] = np.any(w[:, 1:] != w[:, :-1], axis=0)
+        kept = 0                       # grid points recorded
+        due: list[str] = []            # causes of an event at the coming grid point
+        crossed: list[int] = []
         for k in range(n):
             t = times[k]
             u = w[:, k]
@@ -138,33 +171,89 @@ class MeLoop:
                 if cvode is not None and k > 0:
                     cvode.reset(t, x)
             self._set_state(t, x)
-            while _due(next_event, t):  # time events at this grid point: handled before recording
-                x, next_event = self._handle_event(t, x, res, stages, k, cvode)
+            if watching:
+                z = events.read_indicators(self.inst, self.buf)
+                if self.watch is None:
+                    self.watch = IndicatorWatch(z)
+                else:
+                    now = self.watch.crossed(z)
+                    if now and not due:
+                        due, crossed = ["input"], now
+                    elif not now:
+                        self.watch.accept(z)
+            if due or _due(next_event, t):  # events at this grid point: handled before recording
+                x, next_event = self._event_now(t, x, res, stages, k, cvode, due, crossed, next_event)
+            due, crossed = [], []
+            if self.termination is not None:
+                break
             X[:, k] = x
             Y[:, k] = self.outputs()
+            kept = k + 1
             if req.jac_at is not None and req.jac_at[k]:
                 res.jac[k] = self.jacobian(t, x, u, req.jac_method)
             if k == n - 1:
                 break
             t_end = times[k + 1]
             t_cur = t
-            while next_event is not None and t_cur < next_event and not _due(next_event, t_end) \
-                    and next_event < t_end:
-                if stages is not None:
+            while self.termination is None:
+                timed = next_event is not None and t_cur < next_event < t_end and not _due(next_event, t_end)
+                if timed and stages is not None:
                     raise FmuError("a time event inside a grid interval: the exact RK4 adjoint needs "
                                    "events on grid points; put the event time on the grid or use "
                                    "solver='cvode'", fmu=self.sys.name, time=next_event)
-                x = self._advance(cvode, t_cur, next_event, x, u, m, stages, k, req)
-                t_cur = next_event
+                t_stop = next_event if timed else t_end
+                if watching:
+                    x, t_cur, crossed = self._segment(cvode, t_cur, t_stop, x, u, m, stages, k, req)
+                else:
+                    x, t_cur = self._advance(cvode, t_cur, t_stop, x, u, m, stages, k, req), t_stop
+                if crossed and t_cur >= t_end:
+                    due = ["state"]    # a crossing at the grid point: handled there, after its inputs
+                    break
+                if not crossed and not timed:
+                    break
                 self._set_state(t_cur, x)
-                while _due(next_event, t_cur):
-                    x, next_event = self._handle_event(t_cur, x, res, stages, k, cvode)
-            x = self._advance(cvode, t_cur, t_end, x, u, m, stages, k, req)
-            self._completed_step(t_end, x)
+                enter, terminate = self._completed_step(t_cur, x)
+                if terminate:
+                    self._terminate(t_cur, "fmi2CompletedIntegratorStep")
+                    break
+                causes = (["state"] if crossed else []) + (["step"] if enter else [])
+                x, next_event = self._event_now(t_cur, x, res, stages, k, cvode, causes, crossed, next_event)
+                crossed = []
+            if self.termination is not None:
+                break
+            enter, terminate = self._completed_step(t_end, x)
+            if terminate:
+                self._terminate(t_end, "fmi2CompletedIntegratorStep")
+                break
+            if enter:
+                due.append("step")
         if stages is not None:  # stage 1 of each interval's first substep is its grid point
-            for k in range(n - 1):
+            for k in range(max(kept - 1, 0)):
                 res.jac.setdefault(k, stages.jac[k, 0, 0])
+        if self.termination is not None:
+            self._cut(res, kept, float(times[kept - 1]) if kept else None)
         return res
+
+    def _event_now(self, t, x, res, stages, k, cvode, causes, crossed, next_event):
+        """Every event due at ``t`` (state, input, step, then any time events at ``t``)."""
+        if causes:
+            self.event_cause = ("+".join(causes + (["time"] if _due(next_event, t) else [])), tuple(crossed))
+            x, next_event = self._handle_event(t, x, res, stages, k, cvode)
+        while self.termination is None and _due(next_event, t):
+            x, next_event = self._handle_event(t, x, res, stages, k, cvode)
+        return x, next_event
+
+    def _terminate(self, t: float, function: str) -> None:
+        self.termination = (float(t), function)
+
+    def _cut(self, res: RunResult, kept: int, last_time: float | None) -> None:
+        t, function = self.termination
+        res.termination = events.termination_note(t, function, last_time)
+        res.states, res.outputs = res.states[:, :kept], res.outputs[:, :kept]
+        res.jac = {k: v for k, v in res.jac.items() if k < kept}
+        if res.stages is not None:
+            st = res.stages
+            st.h, st.jac = st.h[:max(kept - 1, 0)], st.jac[:max(kept - 1, 0)]
 
     def _set_state(self, t: float, x: np.ndarray) -> None:
         inst, buf = self.inst, self.buf
@@ -175,29 +264,104 @@ class MeLoop:
             inst.check("fmi2SetContinuousStates", self._setX(self.c, buf.x, buf.nx))
 
     def _handle_event(self, t, x, res, stages, k, cvode):
-        x_new, next_event, changed = self.sys._event(self.inst, self.buf, t, x)
+        """One event iteration at ``t``; returns the states after it and the next time event.
+
+        Why the event happens is in ``self.event_cause`` (``None``: a time event); a
+        ``terminateSimulation`` is left in ``self.termination`` for the run to end on.
+        """
+        kind, crossed = self.event_cause or ("time", ())
+        self.event_cause = None
+        update = events.event_mode(self.inst, self.buf, self.sys.name, x)
+        x_new, next_event = update.x, update.next_event
         if _due(next_event, t):
             # FMI 2.0 requires nextEventTime > time after the event iteration; an FMU that reports
             # the current time again would loop forever, so a non-future event time is ignored
             next_event = None
-        res.events.append((float(t), bool(changed)))
-        if len(res.events) > 10000:
-            raise FmuError("more than 10000 events: the FMU keeps scheduling time events",
+        res.events.append(Event(float(t), kind, update.states_changed, crossed))
+        if len(res.events) > events.MAX_EVENTS:
+            raise FmuError(f"more than {events.MAX_EVENTS} events: the FMU keeps scheduling events",
                            fmu=self.sys.name, time=t)
-        if changed and stages is not None:
+        if update.terminate:
+            self._terminate(t, "fmi2NewDiscreteStates")
+            return x_new, None
+        if update.states_changed and stages is not None:
             stages.state_jumps.append(k)
+        if self.watch is not None:  # the indicators after the event are the new reference
+            self.watch.reset(events.read_indicators(self.inst, self.buf))
         if cvode is not None:
+            if update.nominals_changed:
+                cvode.nominals = events.read_nominals(self.inst, self.buf)
             cvode.reset(t, x_new)
         return x_new, next_event
 
     def _advance(self, cvode, t0, t1, x, u, m, stages, k, req) -> np.ndarray:
+        """Integrate from ``t0`` to ``t1`` without looking at event indicators."""
         if cvode is not None:
             return cvode.advance(t0, t1, x)
         return self._rk4(t0, t1, x, u, m, stages, k, req)
 
-    def _completed_step(self, t: float, x: np.ndarray) -> None:
+    def _segment(self, cvode, t0, t1, x, u, m, stages, k, req) -> tuple[np.ndarray, float, list[int]]:
+        """Integrate from ``t0`` toward ``t1``, stopping at the first indicator crossing.
+
+        Returns the states, the time reached (``t1``, or the located event time) and the
+        crossed indicators (empty when ``t1`` was reached without a crossing).
+        """
+        if cvode is None:
+            return self._rk4_watched(t0, t1, x, u, m, stages, k, req)
+        x, t, roots = cvode.advance_to_root(t0, t1, x)
+        if not roots:
+            self._set_state(t, x)
+            self.watch.accept(events.read_indicators(self.inst, self.buf))
+        return x, t, roots
+
+    def _rk4_watched(self, t0, t1, x, u, m, stages, k, req) -> tuple[np.ndarray, float, list[int]]:
+        """RK4 on the interval's substeps with the indicators read after each (see ``_segment``).
+
+        A crossing is located by re-running the RK4 step from its start with shorter lengths
+        (:func:`events.locate_crossing`). The substep grid of the interval is kept: an event cuts
+        one substep in two. With ``stages`` the cut substep keeps the stage Jacobians of the
+        uncut trial step (not exact; the interval is listed in ``stages.state_events``).
+        """
+        T0, T1 = float(req.times[k]), float(req.times[k + 1])
+        h = (T1 - T0) / m
+        bounds = [T0 + s * h for s in range(m)] + [T1]
+        method = req.jac_method
+        t = t0
+        while t < t1:
+            s = min(max(bisect.bisect_right(bounds, t) - 1, 0), m - 1)
+            e = min(bounds[s + 1], t1)
+            J = stages.jac[k, s] if stages is not None and t == bounds[s] and e == bounds[s + 1] else None
+            x_new = self._rk4_step(t, e - t, x, u, J, method)
+            if not math.isfinite(x_new.sum()):
+                raise FmuError("the state became NaN or infinite", fmu=self.sys.name, time=e)
+            self._set_state(e, x_new)
+            z = events.read_indicators(self.inst, self.buf)
+            crossed = self.watch.crossed(z)
+            if not crossed:
+                self.watch.accept(z)
+                t, x = e, x_new
+                continue
+            tried: dict[float, np.ndarray] = {e: x_new}
+
+            def g(tt: float, t=t, x=x, tried=tried) -> np.ndarray:
+                xx = self._rk4_step(t, tt - t, x, u, None, method)
+                tried[tt] = xx
+                self._set_state(tt, xx)
+                return events.read_indicators(self.inst, self.buf)
+
+            te = events.locate_crossing(g, self.watch, t, e, crossed)
+            x_e = tried[te] if te in tried else self._rk4_step(t, te - t, x, u, None, method)
+            self._set_state(te, x_e)
+            crossed = self.watch.crossed(events.read_indicators(self.inst, self.buf)) or crossed
+            if stages is not None:
+                stages.state_events.append((k, float(te)))
+            return x_e, te, crossed
+        return x, t1, []
+
+    def _completed_step(self, t: float, x: np.ndarray) -> tuple[bool, bool]:
+        """``fmi2CompletedIntegratorStep`` at ``(t, x)``: (enter event mode, terminate)."""
         if self.sys.completed_step_not_needed:
-            return
+            return False, False
         inst, buf = self.inst, self.buf
         inst.time = t
         inst.check("fmi2SetTime", self._setTime(self.c, ctypes.c_double(t)))
@@ -205,42 +369,40 @@ class MeLoop:
             buf.x_np[:] = x
             inst.check("fmi2SetContinuousStates", self._setX(self.c, buf.x, buf.nx))
         enter, term = inst.lifecycle("completedIntegratorStep")
-        if term:
-            raise FmuError("the FMU asked to terminate the simulation", fmu=self.sys.name,
-                           function="fmi2CompletedIntegratorStep", time=t)
-        if enter:
-            raise FmuError("the FMU requested a step event; state and step events are not supported "
-                           "by the harness yet", fmu=self.sys.name, time=t)
+        return bool(enter), bool(term)
 
     def _rk4(self, t0, t1, x, u, m, stages, k, req) -> np.ndarray:
+        """``m`` equal RK4 substeps from ``t0`` to ``t1`` (stage Jacobians into ``stages``)."""
         h = (t1 - t0) / m
-        rhs = self.rhs
         method = req.jac_method
         for s in range(m):
-            ts = t0 + s * h
-            if stages is None:
-                k1 = rhs(ts, x)
-                k2 = rhs(ts + 0.5 * h, x + 0.5 * h * k1)
-                k3 = rhs(ts + 0.5 * h, x + 0.5 * h * k2)
-                k4 = rhs(ts + h, x + h * k3)
-            else:
-                J = stages.jac[k, s]
-                here = self._jacobian_here
-                k1 = rhs(ts, x)
-                J[0] = here(ts, x, u, method)
-                x2 = x + 0.5 * h * k1
-                k2 = rhs(ts + 0.5 * h, x2)
-                J[1] = here(ts + 0.5 * h, x2, u, method)
-                x3 = x + 0.5 * h * k2
-                k3 = rhs(ts + 0.5 * h, x3)
-                J[2] = here(ts + 0.5 * h, x3, u, method)
-                x4 = x + h * k3
-                k4 = rhs(ts + h, x4)
-                J[3] = here(ts + h, x4, u, method)
-            x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+            x = self._rk4_step(t0 + s * h, h, x, u, None if stages is None else stages.jac[k, s], method)
         if not math.isfinite(x.sum()):
             raise FmuError("the state became NaN or infinite", fmu=self.sys.name, time=t1)
         return x
+
+    def _rk4_step(self, ts: float, h: float, x: np.ndarray, u: np.ndarray, J, method: str) -> np.ndarray:
+        """One classical RK4 step of length ``h`` from ``(ts, x)``; stage Jacobians into ``J``."""
+        rhs = self.rhs
+        if J is None:
+            k1 = rhs(ts, x)
+            k2 = rhs(ts + 0.5 * h, x + 0.5 * h * k1)
+            k3 = rhs(ts + 0.5 * h, x + 0.5 * h * k2)
+            k4 = rhs(ts + h, x + h * k3)
+        else:
+            here = self._jacobian_here
+            k1 = rhs(ts, x)
+            J[0] = here(ts, x, u, method)
+            x2 = x + 0.5 * h * k1
+            k2 = rhs(ts + 0.5 * h, x2)
+            J[1] = here(ts + 0.5 * h, x2, u, method)
+            x3 = x + 0.5 * h * k2
+            k3 = rhs(ts + 0.5 * h, x3)
+            J[2] = here(ts + 0.5 * h, x3, u, method)
+            x4 = x + h * k3
+            k4 = rhs(ts + h, x4)
+            J[3] = here(ts + h, x4, u, method)
+        return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
 class _Cvode:
@@ -269,19 +431,21 @@ class _Cvode:
             inst.check("fmi2GetDerivatives", f["fmi2GetDerivatives"](c, pdx, nx))
 
         def get_z(pz, nz):
-            return None
+            if nz:
+                inst.check("fmi2GetEventIndicators", f["fmi2GetEventIndicators"](c, pz, nz))
 
         def get_nominals(pn, nx):
             # CVode's absolute tolerance is nominal * rtol; scale so it equals atol for unit nominals
-            np.ctypeslib.as_array(pn, (nx,))[:] = np.maximum(nominals, 1e-300) * atol_over_rtol
+            np.ctypeslib.as_array(pn, (nx,))[:] = np.maximum(self.nominals, 1e-300) * atol_over_rtol
 
         class _NoInput:
             def apply(self, t):
                 return None
 
         self.x = x0.copy()
+        self.nominals = nominals
         span = float(req.times[-1] - req.times[0])
-        self.solver = CVodeSolver(nx=buf.nx, nz=0, get_x=get_x, set_x=set_x, get_dx=get_dx, get_z=get_z,
+        self.solver = CVodeSolver(nx=buf.nx, nz=buf.nz, get_x=get_x, set_x=set_x, get_dx=get_dx, get_z=get_z,
                                   get_nominals=get_nominals, set_time=set_time, input=_NoInput(),
                                   startTime=t0, maxStep=span, relativeTolerance=req.rtol,
                                   maxNumSteps=100000)
@@ -296,9 +460,25 @@ class _Cvode:
             _, _, tret = self.solver.step(t0, t1)
         except RuntimeError as exc:
             raise FmuError(f"CVode failed: {exc}", fmu=self.loop.sys.name, time=t0) from None
+        return self._states(t1)
+
+    def advance_to_root(self, t0: float, t1: float, x: np.ndarray) -> tuple[np.ndarray, float, list[int]]:
+        """Integrate toward ``t1``, stopping at a root of the event indicators (CVode's own).
+
+        Returns the states, the time reached and the indicators with a root there (empty: none).
+        """
+        self.x = x.copy()
+        try:
+            root, found, tret = self.solver.step(t0, t1)
+        except RuntimeError as exc:
+            raise FmuError(f"CVode failed: {exc}", fmu=self.loop.sys.name, time=t0) from None
+        t = float(tret) if root else t1
+        return self._states(t), t, [int(j) for j in np.flatnonzero(found)] if root else []
+
+    def _states(self, t: float) -> np.ndarray:
         out = np.ctypeslib.as_array(self.solver.px, (self.loop.buf.nx,)).copy()
         if not np.all(np.isfinite(out)):
-            raise FmuError("the state became NaN or infinite", fmu=self.loop.sys.name, time=t1)
+            raise FmuError("the state became NaN or infinite", fmu=self.loop.sys.name, time=t)
         return out
 
 

@@ -13,14 +13,14 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import FmuError, SignalError, did_you_mean
 from ..trace import Trace
-from . import jacobian
+from . import events, jacobian
 from .archive import open_archive
 from .instance import Buffers, Instance
 from .integrate import MeLoop, RunRequest, run_cs
@@ -55,6 +55,12 @@ class FmuSystem:
         self.sha256 = self.archive.sha256
         self.variables = read_variables(md)
         self.structure = read_structure(md, self.variables)
+        # only Real outputs are read (fmi2GetReal) so far; others are skipped and named in the traces
+        self.skipped_outputs = tuple(o for o in self.structure.outputs if self.variables[o].type != "Real")
+        if self.skipped_outputs:
+            real = tuple(o for o in self.structure.outputs if o not in self.skipped_outputs)
+            self.structure = replace(self.structure, outputs=real,
+                                     output_vr=tuple(self.variables[o].value_reference for o in real))
         me, cs = md.modelExchange, md.coSimulation
         if interface == "auto":
             interface = "me" if me is not None else "cs"
@@ -181,30 +187,12 @@ class FmuSystem:
         return x0, next_event
 
     def _event_iteration(self, inst: Instance) -> tuple[np.ndarray, float | None, bool]:
-        changed = False
-        next_event = None
-        for _ in range(1000):
-            needed, terminate, _, values_changed, defined, te = inst.lifecycle("newDiscreteStates")
-            changed |= bool(values_changed)
-            if terminate:
-                raise FmuError("the FMU asked to terminate the simulation", fmu=self.name,
-                               function="fmi2NewDiscreteStates", time=inst.time)
-            if not needed:
-                next_event = float(te) if defined else None
-                break
-        else:
-            raise FmuError("event iteration did not converge in 1000 iterations", fmu=self.name,
-                           time=inst.time)
-        buf = self._buf
-        if buf.nx:
-            inst.call("fmi2GetContinuousStates", buf.x, buf.nx)
-        return buf.x_np.copy(), next_event, changed
-
-    def _event(self, inst: Instance, buf, t: float, x: np.ndarray):
-        inst.lifecycle("enterEventMode")
-        x_new, next_event, changed = self._event_iteration(inst)
-        inst.lifecycle("enterContinuousTimeMode")
-        return x_new, next_event, changed
+        """The event iteration that ends initialization (termination here is an error, as in fmpy)."""
+        update = events.event_iteration(inst, self._buf, self.name)
+        if update.terminate:
+            raise FmuError("the FMU asked to terminate the simulation during initialization", fmu=self.name,
+                           function="fmi2NewDiscreteStates", time=inst.time)
+        return update.x, update.next_event, update.states_changed
 
     # -- simulation ------------------------------------------------------------------------------
     def input_matrix(self, inputs: Mapping[str, object] | None, times: np.ndarray) -> np.ndarray:
@@ -266,12 +254,26 @@ class FmuSystem:
             res = run_cs(self, inst, self._buf, req, self._cs_state_vr())
         else:
             res = MeLoop(self, inst, self._buf).run(req, x0, next_event)
+        kept = res.states.shape[1]
         info = {"start": start, "solver": solver, "rtol": rtol, "atol": atol, "substeps": substeps,
                 "events": res.events, "jacobians": res.jac, "jacobian_method": method,
-                "interface": self.interface}
-        return Trace(times=times, states=res.states, outputs=res.outputs, inputs=w,
+                "interface": self.interface, "notes": self._notes(res)}
+        return Trace(times=times[:kept], states=res.states, outputs=res.outputs, inputs=w[:, :kept],
                      state_names=self.state_names, output_names=self.output_names,
-                     input_names=self.input_names, stages=res.stages, info=info)
+                     input_names=self.input_names, stages=res.stages, info=info,
+                     events=tuple(e.time for e in res.events), termination=res.termination)
+
+    def _notes(self, res) -> list[str]:
+        """What a reader of the trace must know: early termination, unread outputs, inexact stages."""
+        notes = [res.termination] if res.termination else []
+        if self.skipped_outputs:
+            types = ", ".join(f"{o} ({self.variables[o].type})" for o in self.skipped_outputs)
+            notes.append(f"outputs not recorded (only Real outputs are read): {types}")
+        cut = getattr(res.stages, "state_events", None)
+        if cut:
+            notes.append(f"{len(cut)} state event(s) inside RK4 substeps (first at t={cut[0][1]:.9g}): "
+                         "the recorded stage Jacobians do not include the event (no costate jumps yet)")
+        return notes
 
     def _cs_state_vr(self) -> tuple[int, ...]:
         return tuple(vr for vr in self.structure.state_vr)

@@ -39,7 +39,7 @@ from xml.sax.saxutils import quoteattr
 FMUS_DIR = Path(__file__).resolve().parent
 RUNTIME_DIR = FMUS_DIR / "runtime"
 DEFAULT_OUT = FMUS_DIR / "build"
-RUNTIME_SOURCES = ("fmu_common.c", "fmu_eval.c", "fmu_me.c", "fmu_cs.c", "fmu_state.c")
+RUNTIME_SOURCES = ("fmu_common.c", "fmu_values.c", "fmu_eval.c", "fmu_me.c", "fmu_cs.c", "fmu_state.c")
 CAPABILITIES = ("directional", "fmustate", "me", "cs")
 GUID_NAMESPACE = uuid.UUID("6f1c8a52-3c1e-4b6e-9a51-0d2f6b8e4c11")  # fixed: makes GUIDs reproducible
 CFLAGS = ["-O2", "-fPIC", "-shared", "-std=gnu11", "-Wall", "-Wextra", "-fvisibility=hidden", "-s"]
@@ -68,6 +68,15 @@ class Var:
     unit: str | None = None
     alias_output: int = -1  # state that is also output j
     deps: list[str] = field(default_factory=list)
+    vtype: str = "Real"  # Real, Integer, Boolean, Enumeration, String
+    declared_type: str | None = None  # Enumeration: name of its TypeDefinition
+    variability: str | None = None  # None: the default of its kind (see model_api.h)
+    text: str | None = None  # String parameter value
+
+    @property
+    def access_type(self) -> str:
+        """The fmi2Get/Set family that reads it (Enumerations are read as Integer)."""
+        return "Integer" if self.vtype == "Enumeration" else self.vtype
 
 
 @dataclass
@@ -83,6 +92,9 @@ class Model:
     discrete: list[Var]
     data: dict  # key -> parsed JSON
     source_hash: str
+    enums: dict = field(default_factory=dict)  # Enumeration type name -> list of item names
+    event_indicators: list[str] = field(default_factory=list)
+    strings: list[Var] = field(default_factory=list)  # String parameters (not in p[])
     ders: list[Var] = field(default_factory=list)  # der(x) variables, filled by _assign_value_references
     n_vr: int = 0
 
@@ -124,9 +136,11 @@ def discover_models() -> dict[str, Path]:
 
 
 VARIANT_OVERRIDES = ("parameters", "check_finite", "settable_discrete_states", "description")
+TYPES = ("Real", "Integer", "Boolean", "Enumeration", "String")
+STRING_CAPACITY = 64  # bytes a String parameter can hold, terminating NUL included
 
 
-def _apply_variant(spec: dict, overrides: dict, where: str) -> tuple[dict, dict]:
+def apply_variant(spec: dict, overrides: dict, where: str) -> tuple[dict, dict]:
     """A variant = capability flags plus optional overrides of parameter values
     ({"parameters": {"name": value}}), check_finite, settable_discrete_states, description.
     Returns (spec with the overrides applied, capability flags)."""
@@ -143,6 +157,48 @@ def _apply_variant(spec: dict, overrides: dict, where: str) -> tuple[dict, dict]
     return spec, flags
 
 
+def _load_enums(folder: Path, types: dict) -> dict[str, list[str]]:
+    """"types": {"Mode": ["off", "heat", "cool"]}: Enumeration types, items valued 1, 2, ..."""
+    enums = {}
+    for tname, items in types.items():
+        if not isinstance(items, list) or not items or not all(isinstance(i, str) for i in items):
+            raise BuildError(f"{folder}/model.json: types.{tname}: expected a non-empty list of item names")
+        if len(set(items)) != len(items):
+            raise BuildError(f"{folder}/model.json: types.{tname}: duplicate item names")
+        enums[tname] = list(items)
+    return enums
+
+
+# kind -> the variabilities it may declare (first = default) for Real and for the other types
+VARIABILITIES = {
+    "input": (("continuous", "discrete"), ("discrete",)),
+    "output": (("continuous", "discrete"), ("discrete",)),
+    "param": (("fixed", "tunable"), ("fixed", "tunable")),
+    "discrete": (("discrete",), ("discrete",)),
+    "state": (("continuous",), ()),
+}
+
+
+def _check_type(folder: Path, kind: str, v: Var, enums: dict) -> None:
+    """Validate type / declared_type / variability of one variable and fill in the default."""
+    where = f"{folder}/model.json: {kind} {v.name}"
+    if v.vtype not in TYPES:
+        raise BuildError(f"{where}: type {v.vtype!r}, expected one of {', '.join(TYPES)}")
+    if v.vtype == "String" and kind != "param":
+        raise BuildError(f"{where}: only parameters may be String")
+    if v.vtype == "Enumeration":
+        if v.declared_type not in enums:
+            raise BuildError(f"{where}: Enumeration needs declared_type, one of the names in \"types\" "
+                             f"({', '.join(enums) or 'none declared'})")
+    elif v.declared_type is not None:
+        raise BuildError(f"{where}: declared_type is only for Enumeration variables")
+    allowed = VARIABILITIES[kind][0 if v.vtype == "Real" else 1]
+    if v.variability is None:
+        v.variability = allowed[0] if allowed else None
+    if v.variability not in allowed:
+        raise BuildError(f"{where}: variability {v.variability!r}, expected one of {', '.join(allowed)}")
+
+
 def load_model(folder: Path, variant: str | None = None) -> Model:
     spec = _load_json(folder / "model.json")
     base = spec.get("name", folder.name)
@@ -153,7 +209,7 @@ def load_model(folder: Path, variant: str | None = None) -> Model:
         variants = spec.get("variants", {})
         if variant not in variants:
             raise BuildError(f"{folder}: no variant {variant!r}")
-        spec, flags = _apply_variant(spec, variants[variant], f"{folder.name}/{variant}")
+        spec, flags = apply_variant(spec, variants[variant], f"{folder.name}/{variant}")
         caps.update(flags)
         name = variant
     unknown = set(caps) - set(CAPABILITIES)
@@ -168,9 +224,16 @@ def load_model(folder: Path, variant: str | None = None) -> Model:
             if "name" not in e:
                 raise BuildError(f"{folder}: {kind} #{i} has no name")
             v = Var(kind, e["name"], i, description=e.get("description", ""), unit=e.get("unit"))
+            v.vtype = e.get("type", "Real")
+            v.declared_type = e.get("declared_type")
+            v.variability = e.get("variability")
+            _check_type(folder, kind, v, enums)
             for key, attr in fields:
                 if key in e:
-                    setattr(v, attr, float(e[key]))
+                    if v.vtype == "String" and key == "value":
+                        v.text = str(e[key])
+                    else:
+                        setattr(v, attr, float(e[key]))
             if "dependencies" in e:
                 v.deps = list(e["dependencies"])
             elif kind in ("state", "output"):
@@ -178,6 +241,7 @@ def load_model(folder: Path, variant: str | None = None) -> Model:
             out.append(v)
         return out
 
+    enums = _load_enums(folder, spec.get("types", {}))
     states = mk("state", spec.get("states", []), [("start", "start"), ("nominal", "nominal")])
     inputs = mk("input", spec.get("inputs", []), [("start", "start"), ("min", "vmin"), ("max", "vmax")])
     outputs = mk("output", spec.get("outputs", []), [])
@@ -186,6 +250,23 @@ def load_model(folder: Path, variant: str | None = None) -> Model:
     if isinstance(zspec, int):
         zspec = [{"name": f"z{i + 1}"} for i in range(zspec)]
     discrete = mk("discrete", zspec, [])
+    strings = [v for v in params if v.vtype == "String"]
+    params = [v for v in params if v.vtype != "String"]
+    for i, v in enumerate(params):
+        v.index = i
+    for i, v in enumerate(strings):
+        v.index = i
+        v.kind = "string"
+        if v.text is None or len(v.text.encode()) >= STRING_CAPACITY:
+            raise BuildError(f"{folder}: String parameter {v.name} needs a value shorter than "
+                             f"{STRING_CAPACITY} bytes")
+    for v in states:
+        if v.vtype != "Real":
+            raise BuildError(f"{folder}: state {v.name} must be Real (continuous states are Real)")
+    ev_spec = spec.get("event_indicators", 0)
+    if isinstance(ev_spec, int):
+        ev_spec = [f"indicator {i}" for i in range(ev_spec)]
+    event_indicators = [str(e) for e in ev_spec]
 
     for v in states:
         if v.start is None:
@@ -204,8 +285,9 @@ def load_model(folder: Path, variant: str | None = None) -> Model:
     # names: unique across all variables; an output named like a state IS that state
     state_by_name = {v.name: v for v in states}
     known = set(state_by_name) | {v.name for v in inputs}
+    real_inputs = [u.name for u in inputs if u.vtype == "Real"]
     seen = set()
-    for v in states + [Var("der", f"der({s.name})", 0) for s in states] + inputs + params + discrete:
+    for v in states + [Var("der", f"der({s.name})", 0) for s in states] + inputs + params + strings + discrete:
         if v.name in seen:
             raise BuildError(f"{name}: duplicate variable name {v.name!r}")
         seen.add(v.name)
@@ -217,13 +299,14 @@ def load_model(folder: Path, variant: str | None = None) -> Model:
         seen.add(y.name)
     for v in states + outputs:
         if v.deps is None:
-            v.deps = [s.name for s in states] + [u.name for u in inputs]
+            v.deps = [s.name for s in states] + real_inputs
         if v.kind == "output" and v.name in state_by_name:
             v.deps = [v.name]  # the output is the state itself
         bad = set(v.deps) - known
         if bad:
             raise BuildError(f"{name}: dependencies of {v.name} name unknown states/inputs {sorted(bad)}")
-    for kind, vs in (("X", states), ("U", inputs), ("Y", outputs), ("P", params), ("Z", discrete)):
+    for kind, vs in (("X", states), ("U", inputs), ("Y", outputs), ("P", params), ("Z", discrete),
+                     ("S", strings)):
         idents = [_c_ident(v.name) for v in vs]
         if len(set(idents)) != len(idents):
             raise BuildError(f"{name}: {kind}_ names collide after sanitising: {idents}")
@@ -256,7 +339,8 @@ def load_model(folder: Path, variant: str | None = None) -> Model:
     if float(spec.get("cs_step", 1e-3)) <= 0:
         raise BuildError(f"{name}: cs_step must be > 0")
 
-    m = Model(name, folder, spec, caps, states, inputs, outputs, params, discrete, data, h.hexdigest())
+    m = Model(name, folder, spec, caps, states, inputs, outputs, params, discrete, data, h.hexdigest(),
+              enums=enums, event_indicators=event_indicators, strings=strings)
     _assign_value_references(m)
     return m
 
@@ -273,7 +357,7 @@ def _assign_value_references(m: Model) -> None:
         d = Var("der", f"der({s.name})", s.index, vr=vr, description=f"derivative of {s.name}")
         m.ders.append(d)
         vr += 1
-    for group in (m.inputs, m.outputs, m.params, m.discrete):
+    for group in (m.inputs, m.outputs, m.params, m.discrete, m.strings):
         for v in group:
             if v.kind == "output" and any(s.alias_output == v.index for s in m.states):
                 v.vr = next(s.vr for s in m.states if s.alias_output == v.index)
@@ -391,11 +475,19 @@ def gen_config_header(m: Model) -> str:
         f"#define MODEL_CAP_CS {int(c['cs'])}",
         f"#define MODEL_CHECK_FINITE {int(bool(m.spec.get('check_finite', True)))}",
         f"#define MODEL_SETTABLE_Z {int(bool(m.spec.get('settable_discrete_states', False)))}",
+        f"#define MODEL_NEVENT {len(m.event_indicators)}",
+        f"#define MODEL_STEP_EVENTS {int(bool(m.spec.get('step_events', False)))}",
+        f"#define MODEL_NS {len(m.strings)}",
+        f"#define MODEL_STRING_CAPACITY {STRING_CAPACITY}",
     ]
-    groups = (("X", m.states), ("U", m.inputs), ("Y", m.outputs), ("P", m.params), ("Z", m.discrete))
+    groups = (("X", m.states), ("U", m.inputs), ("Y", m.outputs), ("P", m.params), ("Z", m.discrete),
+              ("S", m.strings))
     for prefix, vs in groups:
         for v in vs:
             lines.append(f"#define {prefix}_{_c_ident(v.name)} {v.index}")
+    for tname, items in m.enums.items():
+        for k, item in enumerate(items, start=1):
+            lines.append(f"#define {_c_ident(tname)}_{_c_ident(item)} {k}")
     lines.append("#endif")
     return "\n".join(lines) + "\n"
 
@@ -407,13 +499,33 @@ def _c_array(ctype: str, name: str, values: list, size: str | None = None) -> st
 
 def gen_meta_source(m: Model) -> str:
     by_vr = sorted(
-        [v for v in m.states + m.ders + m.inputs + m.params + m.discrete]
+        [v for v in m.states + m.ders + m.inputs + m.params + m.discrete + m.strings]
         + [y for y in m.outputs if not any(s.alias_output == y.index for s in m.states)],
         key=lambda v: v.vr,
     )
     assert [v.vr for v in by_vr] == list(range(m.n_vr))
     kind_code = {"state": "VK_STATE", "der": "VK_DER", "input": "VK_INPUT", "output": "VK_OUTPUT",
-                 "param": "VK_PARAM", "discrete": "VK_DISCRETE"}
+                 "param": "VK_PARAM", "discrete": "VK_DISCRETE", "string": "VK_STRING"}
+    type_code = {"Real": "T_REAL", "Integer": "T_INTEGER", "Boolean": "T_BOOLEAN", "String": "T_STRING"}
+    flags = []
+    int_min, int_max = [], []
+    for v in by_vr:
+        f = []
+        if v.kind == "input" and v.variability == "discrete":
+            f.append("VF_DISCRETE_INPUT")
+        if v.kind == "param" and v.variability == "tunable":
+            f.append("VF_TUNABLE")
+        flags.append("|".join(f) or "0")
+        lo, hi = -2147483647 - 1, 2147483647
+        if v.vtype == "Boolean":
+            lo, hi = 0, 1
+        elif v.vtype == "Enumeration":
+            lo, hi = 1, len(m.enums[v.declared_type])
+        elif v.vtype == "Integer":
+            lo = int(v.vmin) if v.vmin is not None else lo
+            hi = int(v.vmax) if v.vmax is not None else hi
+        int_min.append(lo)
+        int_max.append(hi)
     events = sorted(float(t) for t in m.spec.get("time_events", []))
     y_alias = [-1] * len(m.outputs)
     for s in m.states:
@@ -425,6 +537,11 @@ def gen_meta_source(m: Model) -> str:
         f"const int meta_n_vr = {m.n_vr};",
         _c_array("signed char", "meta_vr_kind", [kind_code[v.kind] for v in by_vr]),
         _c_array("int", "meta_vr_index", [v.index for v in by_vr]),
+        _c_array("signed char", "meta_vr_type", [type_code[v.access_type] for v in by_vr]),
+        _c_array("unsigned char", "meta_vr_flags", flags),
+        _c_array("long long", "meta_vr_int_min", int_min),
+        _c_array("long long", "meta_vr_int_max", int_max),
+        _c_array("char *const", "meta_s_start", [json.dumps(v.text) for v in m.strings], "NSA"),
         _c_array("char *const", "meta_vr_name", [json.dumps(v.name) for v in by_vr]),
         _c_array("double", "meta_x_start", [_num(v.start) for v in m.states], "NXA"),
         _c_array("double", "meta_x_nominal", [_num(v.nominal) for v in m.states], "NXA"),
@@ -445,6 +562,17 @@ def gen_meta_source(m: Model) -> str:
 
 def _attrs(**kw) -> str:
     return "".join(f" {k}={quoteattr(str(v))}" for k, v in kw.items() if v is not None)
+
+
+def _typed_text(vtype: str, value: float) -> str:
+    """A start/min/max value as modelDescription.xml writes it for the variable's type."""
+    if vtype == "Boolean":
+        return "true" if value else "false"
+    if vtype in ("Integer", "Enumeration"):
+        if value != int(value):
+            raise BuildError(f"{vtype} value {value} is not a whole number")
+        return str(int(value))
+    return _num(value)
 
 
 def gen_model_description(m: Model) -> str:
@@ -468,11 +596,12 @@ def gen_model_description(m: Model) -> str:
         "<fmiModelDescription"
         + _attrs(fmiVersion="2.0", modelName=m.name, guid=m.guid, description=desc,
                  generationTool="fmu-falsifier fmus/build.py", variableNamingConvention="flat",
-                 numberOfEventIndicators="0")
+                 numberOfEventIndicators=str(len(m.event_indicators)))
         + ">"
     )
     if c["me"]:
-        out.append("  <ModelExchange" + _attrs(**common, completedIntegratorStepNotNeeded="true") + "/>")
+        out.append("  <ModelExchange" + _attrs(**common, completedIntegratorStepNotNeeded=(
+            "false" if m.spec.get("step_events") else "true")) + "/>")
     if c["cs"]:
         out.append(
             "  <CoSimulation"
@@ -486,6 +615,15 @@ def gen_model_description(m: Model) -> str:
         out.append("  <UnitDefinitions>")
         out += [f"    <Unit{_attrs(name=u)}/>" for u in units]
         out.append("  </UnitDefinitions>")
+    if m.enums:
+        out.append("  <TypeDefinitions>")
+        for tname, items in m.enums.items():
+            out.append(f"    <SimpleType{_attrs(name=tname)}>")
+            out.append("      <Enumeration>")
+            out += [f"        <Item{_attrs(name=item, value=k)}/>" for k, item in enumerate(items, start=1)]
+            out.append("      </Enumeration>")
+            out.append("    </SimpleType>")
+        out.append("  </TypeDefinitions>")
     out.append("  <LogCategories>")
     for cat, text in (("logEvents", "discrete updates and instantiation"),
                       ("logStatusWarning", "warnings"), ("logStatusDiscard", "discarded evaluations"),
@@ -505,7 +643,19 @@ def gen_model_description(m: Model) -> str:
                      causality=causality, variability=variability, initial=initial)
             + ">"
         )
-        out.append("      <Real" + _attrs(**real) + "/>")
+        if v.vtype != "Real":  # only Real variables carry unit/nominal/derivative
+            real = {k: val for k, val in real.items() if k in ("start", "min", "max")}
+            for k in ("start", "min", "max"):
+                if real.get(k) is not None:
+                    real[k] = _typed_text(v.vtype, float(real[k]))
+            if v.vtype == "String":
+                real["start"] = v.text
+            if v.vtype == "Boolean":
+                real.pop("min", None)
+                real.pop("max", None)
+            if v.vtype == "Enumeration":
+                real = {"declaredType": v.declared_type, **real}
+        out.append(f"      <{v.vtype}" + _attrs(**real) + "/>")
         out.append("    </ScalarVariable>")
 
     entries = []
@@ -517,15 +667,17 @@ def gen_model_description(m: Model) -> str:
         entries.append((d.vr, lambda d=d: sv(d, "local", "continuous", "calculated",
                                               derivative=m.states[d.index].vr + 1)))
     for u in m.inputs:
-        entries.append((u.vr, lambda u=u: sv(u, "input", "continuous", None, unit=u.unit, start=_num(u.start),
+        entries.append((u.vr, lambda u=u: sv(u, "input", u.variability, None, unit=u.unit, start=_num(u.start),
                                               min=None if u.vmin is None else _num(u.vmin),
                                               max=None if u.vmax is None else _num(u.vmax))))
     own_outputs = [y for y in m.outputs if not any(s.alias_output == y.index for s in m.states)]
     for y in own_outputs:
-        entries.append((y.vr, lambda y=y: sv(y, "output", "continuous", "calculated", unit=y.unit)))
+        entries.append((y.vr, lambda y=y: sv(y, "output", y.variability, "calculated", unit=y.unit)))
     for p in m.params:
-        entries.append((p.vr, lambda p=p: sv(p, "parameter", "fixed", "exact", unit=p.unit,
+        entries.append((p.vr, lambda p=p: sv(p, "parameter", p.variability, "exact", unit=p.unit,
                                               start=_num(p.start))))
+    for p in m.strings:
+        entries.append((p.vr, lambda p=p: sv(p, "parameter", p.variability, "exact", start=p.text)))
     for z in m.discrete:
         entries.append((z.vr, lambda z=z: sv(z, "local", "discrete", "calculated", unit=z.unit)))
     for _, emit in sorted(entries, key=lambda e: e[0]):

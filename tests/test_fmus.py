@@ -636,7 +636,7 @@ def test_variant_overrides_and_settable_discrete_states(tmp_path):
     assert float(next(v for v in md.modelVariables if v.name == "Kp").start) == 2.0
     assert md.guid != read_model_description(str(base)).guid
     with pytest.raises(build.BuildError, match="unknown parameter"):
-        build._apply_variant(spec, {"parameters": {"nope": 1}}, "x")
+        build.apply_variant(spec, {"parameters": {"nope": 1}}, "x")
 
     inst = Instance(fmu)
     inst.fmu.enterEventMode()

@@ -1,6 +1,7 @@
 /*
  * fmu_common.c - fmi2 functions common to Model Exchange and Co-Simulation:
- * logging, instance life cycle, initialisation, getting and setting values.
+ * logging, instance life cycle, initialisation (getting and setting values:
+ * fmu_values.c).
  */
 #include <math.h>
 #include <stdarg.h>
@@ -81,7 +82,7 @@ int fmu_guard(instance *in, const char *fname, int allowed)
 int fmu_vr_ok(instance *in, const char *fname, fmi2ValueReference vr)
 {
     if (vr < (fmi2ValueReference)meta_n_vr) return 1;
-    fmu_error(in, "%s: unknown value reference %u (this FMU has Real variables 0..%d)", fname,
+    fmu_error(in, "%s: unknown value reference %u (this FMU has value references 0..%d)", fname,
               (unsigned)vr, meta_n_vr - 1);
     return 0;
 }
@@ -228,151 +229,4 @@ fmi2Status fmi2Reset(fmi2Component c)
     fmu_set_defaults(in);
     in->stop_defined = 0;
     return fmi2OK;
-}
-
-/* ---- getting values ------------------------------------------------------------------ */
-
-/* modes in which values can be read */
-#define M_READ (M_INIT | M_EVENT | M_CONT | M_STEP | M_STEPFAILED | M_TERMINATED | M_ERROR)
-
-fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[])
-{
-    instance *in = (instance *)c;
-    if (fmu_guard(in, "fmi2GetReal", M_READ)) return fmi2Error;
-    if (nvr > 0 && (!vr || !value)) return fmu_error(in, "fmi2GetReal: NULL argument");
-    if (in->s.mode == M_INIT) fmu_ensure_initialized(in);
-    fmi2Status worst = fmi2OK;
-    for (size_t k = 0; k < nvr; k++) {
-        if (!fmu_vr_ok(in, "fmi2GetReal", vr[k])) return fmi2Error;
-        int i = meta_vr_index[vr[k]];
-        const double *buf;
-        fmi2Status st = fmi2OK;
-        switch (meta_vr_kind[vr[k]]) {
-        case VK_STATE: value[k] = in->s.x[i]; break;
-        case VK_INPUT: value[k] = in->s.u[i]; break;
-        case VK_PARAM: value[k] = in->s.p[i]; break;
-        case VK_DISCRETE: value[k] = in->s.z[i]; break;
-        case VK_DER:
-            st = fmu_get_dx(in, &buf);
-            if (st <= fmi2Warning) value[k] = buf[i];
-            break;
-        case VK_OUTPUT:
-            st = fmu_get_y(in, &buf);
-            if (st <= fmi2Warning) value[k] = buf[i];
-            break;
-        default: return fmu_error(in, "fmi2GetReal: corrupt variable table");
-        }
-        if (st > fmi2Warning) {
-            if (st == fmi2Error) in->s.mode = M_ERROR;
-            return st;
-        }
-        if (st > worst) worst = st;
-    }
-    return worst;
-}
-
-/* This FMU has only Real variables: any Integer/Boolean/String reference is bad. */
-#define NO_VARIABLES(fname)                                                                         \
-    instance *in = (instance *)c;                                                                   \
-    (void)value;                                                                                    \
-    if (fmu_guard(in, fname, M_ANY)) return fmi2Error;                                              \
-    if (nvr > 0)                                                                                    \
-        return fmu_error(in, "%s: unknown value reference %u (this FMU has no variables of that type)", \
-                         fname, vr ? (unsigned)vr[0] : 0u);                                        \
-    return fmi2OK;
-
-fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[])
-{
-    NO_VARIABLES("fmi2GetInteger")
-}
-fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[])
-{
-    NO_VARIABLES("fmi2GetBoolean")
-}
-fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[])
-{
-    NO_VARIABLES("fmi2GetString")
-}
-fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          const fmi2Integer value[])
-{
-    NO_VARIABLES("fmi2SetInteger")
-}
-fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          const fmi2Boolean value[])
-{
-    NO_VARIABLES("fmi2SetBoolean")
-}
-fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[])
-{
-    NO_VARIABLES("fmi2SetString")
-}
-
-/* ---- setting values ---------------------------------------------------------------------- */
-
-fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[])
-{
-    instance *in = (instance *)c;
-    if (fmu_guard(in, "fmi2SetReal", M_INSTANTIATED | M_INIT | M_EVENT | M_CONT | M_STEP)) return fmi2Error;
-    if (nvr > 0 && (!vr || !value)) return fmu_error(in, "fmi2SetReal: NULL argument");
-    const int before_init = in->s.mode & (M_INSTANTIATED | M_INIT);
-    int input_changed = 0;
-    fmi2Status worst = fmi2OK;
-    for (size_t k = 0; k < nvr; k++) {
-        if (!fmu_vr_ok(in, "fmi2SetReal", vr[k])) return fmi2Error;
-        int kind = meta_vr_kind[vr[k]], i = meta_vr_index[vr[k]];
-        model_kind mk;
-        switch (kind) {
-        case VK_INPUT: mk = MODEL_KIND_INPUT; break;
-        case VK_STATE:
-            if (!before_init)
-                return fmu_error(in, "fmi2SetReal: the start value of state %s can only be set before "
-                                 "initialisation ends (use fmi2SetContinuousStates)", meta_vr_name[vr[k]]);
-            mk = MODEL_KIND_STATE;
-            break;
-        case VK_PARAM:
-            if (!before_init)
-                return fmu_error(in, "fmi2SetReal: parameter %s is fixed: it can only be set before "
-                                 "initialisation ends", meta_vr_name[vr[k]]);
-            mk = MODEL_KIND_PARAMETER;
-            break;
-        case VK_DISCRETE:
-            /* gray-box extension (model.json "settable_discrete_states"): z may be set in
-               event mode, e.g. to differentiate the discrete update numerically */
-            if (!MODEL_SETTABLE_Z || in->s.mode != M_EVENT)
-                return fmu_error(in, "fmi2SetReal: discrete state %s can only be set in event mode, and "
-                                 "only if the model declares settable_discrete_states", meta_vr_name[vr[k]]);
-            in->s.z[i] = value[k];
-            in->s.redo_ok = 0; /* a redo of the update must not overwrite the value set */
-            continue;
-        default:
-            return fmu_error(in, "fmi2SetReal: variable %s (vr %u) is computed and cannot be set",
-                             meta_vr_name[vr[k]], (unsigned)vr[k]);
-        }
-        const char *msg = NULL;
-        model_status ms = model_check_set(mk, i, value[k], &msg);
-        if (ms != MODEL_OK) {
-            if (ms == MODEL_ERROR)
-                return fmu_error(in, "fmi2SetReal: %s = %g rejected: %s", meta_vr_name[vr[k]], value[k],
-                                 msg ? msg : "(no message)");
-            fmu_log(in, (fmi2Status)ms, ms == MODEL_WARNING ? "logStatusWarning" : "logStatusDiscard",
-                    "fmi2SetReal: %s = %g: %s", meta_vr_name[vr[k]], value[k], msg ? msg : "(no message)");
-            if (ms == MODEL_DISCARD) return fmi2Discard;
-            worst = fmi2Warning;
-        }
-        switch (kind) {
-        case VK_INPUT:
-            if (in->s.u[i] != value[k]) input_changed = 1;
-            in->s.u[i] = value[k];
-            break;
-        case VK_STATE: in->s.x0[i] = in->s.x[i] = value[k]; break;
-        case VK_PARAM: in->s.p[i] = value[k]; break;
-        }
-        if (before_init) in->s.init_dirty = 1;
-    }
-    /* inputs set at an event instant (CS: at a communication point where a sample
-       fell; ME: in event mode) count for that instant's discrete update */
-    if (input_changed && (in->s.mode & (M_EVENT | M_STEP))) fmu_redo_update(in);
-    fmu_invalidate(in);
-    return worst;
 }

@@ -5,10 +5,25 @@
  * inputs held constant over the communication step.  A communication step
  * that is not a multiple of MODEL_CS_STEP ends with a shorter sub-step (so
  * even a step smaller than MODEL_CS_STEP advances the state), and sub-steps
- * also end exactly at event instants, where the discrete update runs.
+ * also end exactly at time-event instants, where the discrete update runs.
+ *
+ * State events: after each sub-step the event indicators are compared with
+ * their values at the sub-step's start; on a sign change (the rule of fmpy's
+ * and most importers' crossing test: from > 0 to <= 0 or from < 0 to >= 0)
+ * the crossing is located by bisection on the sub-step length (RK4 re-run
+ * from the sub-step's start), the step is taken to the first point past the
+ * crossing (within CS_EVENT_TOL), and the event iteration runs there, as ME
+ * fmi2NewDiscreteStates would.  Step events (model_step_event) are checked
+ * after each sub-step.  A model that asks to terminate ends the step at the
+ * event: fmi2DoStep returns fmi2Discard, fmi2GetBooleanStatus(fmi2Terminated)
+ * is true and fmi2GetRealStatus(fmi2LastSuccessfulTime) is the event time.
  */
 #include <math.h>
+#include <string.h>
 #include "instance.h"
+
+/* bisection stops when the crossing is bracketed this tightly (relative to 1 + |t|) */
+#define CS_EVENT_TOL 1e-12
 
 static int cs_guard(instance *in, const char *fname, int allowed)
 {
@@ -18,6 +33,71 @@ static int cs_guard(instance *in, const char *fname, int allowed)
         return -1;
     }
     return 0;
+}
+
+/* A sign change of any indicator between g0 and g1 (see the file comment). */
+static int crossed(const double *g0, const double *g1)
+{
+    for (int k = 0; k < MODEL_NEVENT; k++)
+        if ((g0[k] > 0.0 && g1[k] <= 0.0) || (g0[k] < 0.0 && g1[k] >= 0.0)) return 1;
+    return 0;
+}
+
+static int time_event_due(const instance *in)
+{
+    return fmu_next_event_time(in) <= in->s.time + fmu_time_eps(in->s.time);
+}
+
+/* One sub-step of length h from the current point; if an indicator changes sign
+   in it, the step is shortened to just past the first crossing (*state_event = 1).
+   On a failed evaluation the point is left unchanged and the status returned. */
+static fmi2Status sub_step(instance *in, double h, int *state_event)
+{
+    fmu_data *s = &in->s;
+    *state_event = 0;
+    if (MODEL_NEVENT == 0) return fmu_rk4_step(in, h);
+    double g0[NEA], g[NEA], x0[NXA];
+    const double t0 = s->time;
+    fmu_get_indicators(in, g0);
+    memcpy(x0, s->x, sizeof x0);
+    fmi2Status st = fmu_rk4_step(in, h);
+    if (st > fmi2Warning) return st;
+    fmu_get_indicators(in, g);
+    if (!crossed(g0, g)) return st;
+    double lo = 0.0, hi = h; /* no crossing at lo, a crossing at hi */
+    while (hi - lo > CS_EVENT_TOL * (1.0 + fabs(t0))) {
+        double mid = 0.5 * (lo + hi);
+        s->time = t0;
+        memcpy(s->x, x0, sizeof x0);
+        st = fmu_rk4_step(in, mid);
+        if (st > fmi2Warning) break; /* cannot evaluate there: keep the bracket */
+        fmu_get_indicators(in, g);
+        if (crossed(g0, g)) hi = mid;
+        else lo = mid;
+    }
+    s->time = t0;
+    memcpy(s->x, x0, sizeof x0);
+    st = fmu_rk4_step(in, hi);
+    if (st > fmi2Warning) return st;
+    s->time = t0 + hi;
+    *state_event = 1;
+    fmu_log(in, fmi2OK, "logEvents", "state event located at t=%.17g", s->time);
+    return st;
+}
+
+/* The event iteration at the current point; returns 1 if the model asked to terminate. */
+static int cs_event(instance *in)
+{
+    int term = fmu_event_iteration(in, NULL);
+    fmu_invalidate(in);
+    if (term) {
+        in->s.terminate = 1;
+        in->s.last_ok_time = in->s.time;
+        in->s.mode = M_STEPFAILED;
+        fmu_log(in, fmi2Discard, "logStatusDiscard", "fmi2DoStep: the model terminated the simulation at t=%.17g",
+                in->s.time);
+    }
+    return term;
 }
 
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
@@ -38,7 +118,8 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
     const double eps = fmu_time_eps(t_end);
     fmi2Status worst = fmi2OK;
     s->time = currentCommunicationPoint; /* remove round-off between steps */
-    fmu_handle_due_events(in);           /* an event exactly at the start point */
+    /* an event exactly at the start point */
+    if (time_event_due(in) && cs_event(in)) return fmi2Discard;
 
     while (s->time < t_end - eps) {
         /* next sub-step end: the RK4 step, cut at the end and at events */
@@ -47,7 +128,8 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
         double te = fmu_next_event_time(in);
         if (te < t_next + fmu_time_eps(te)) t_next = te;
 
-        fmi2Status st = fmu_rk4_step(in, t_next - s->time);
+        int state_event;
+        fmi2Status st = sub_step(in, t_next - s->time, &state_event);
         if (st > fmi2Warning) {
             /* the state stays at the last good sub-step */
             if (st == fmi2Error) {
@@ -60,13 +142,14 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
             return fmi2Discard;
         }
         if (st > worst) worst = st;
-        s->time = t_next;
+        if (!state_event) s->time = t_next;
         s->last_ok_time = s->time;
-        fmu_handle_due_events(in);
+        int step_event = MODEL_STEP_EVENTS && model_step_event(s->p, s->time, s->x, s->z, s->u);
+        if ((state_event || step_event || time_event_due(in)) && cs_event(in)) return fmi2Discard;
     }
     s->time = t_end;
     s->last_ok_time = t_end;
-    fmu_handle_due_events(in);
+    if (time_event_due(in) && cs_event(in)) return fmi2Discard;
     fmu_invalidate(in);
     return worst;
 }
@@ -166,7 +249,7 @@ fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boo
     if (cs_guard(in, "fmi2GetBooleanStatus", M_ANY)) return fmi2Error;
     if (!value) return fmu_error(in, "fmi2GetBooleanStatus: NULL argument");
     if (s == fmi2Terminated) {
-        *value = fmi2False; /* the slave never asks to terminate */
+        *value = in->s.terminate ? fmi2True : fmi2False; /* the model asked to terminate */
         return fmi2OK;
     }
     return fmi2Discard;

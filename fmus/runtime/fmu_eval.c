@@ -24,6 +24,25 @@ __attribute__((weak)) model_status model_check_eval(const double *p, double t, c
     return MODEL_OK;
 }
 
+__attribute__((weak)) void model_event_indicators(const double *p, double t, const double *x,
+                                                  const double *z, const double *u, double *g)
+{
+    (void)p; (void)t; (void)x; (void)z; (void)u; (void)g;
+}
+
+__attribute__((weak)) void model_event(const double *p, double t, double *x, double *z, const double *u,
+                                       model_event_info *ev)
+{
+    (void)p; (void)t; (void)x; (void)z; (void)u; (void)ev;
+}
+
+__attribute__((weak)) int model_step_event(const double *p, double t, const double *x, const double *z,
+                                           const double *u)
+{
+    (void)p; (void)t; (void)x; (void)z; (void)u;
+    return 0;
+}
+
 /* ---- state bookkeeping ---------------------------------------------------- */
 
 void fmu_invalidate(instance *in)
@@ -42,6 +61,11 @@ void fmu_set_defaults(instance *in)
     for (int i = 0; i < MODEL_NX; i++) s->x[i] = s->x0[i] = meta_x_start[i];
     for (int i = 0; i < MODEL_NU; i++) s->u[i] = meta_u_start[i];
     for (int i = 0; i < MODEL_NP; i++) s->p[i] = meta_p_value[i];
+    for (int i = 0; i < MODEL_NX; i++) s->x_nominal[i] = meta_x_nominal[i];
+    memset(s->str, 0, sizeof s->str);
+    for (int i = 0; i < MODEL_NS; i++) strncpy(s->str[i], meta_s_start[i], MODEL_STRING_CAPACITY - 1);
+    s->event_pass = 0;
+    s->terminate = 0;
     s->time = s->t0 = s->last_ok_time = 0.0;
     s->sample_k = 1;
     s->next_te = 0;
@@ -72,6 +96,20 @@ void fmu_initialize(instance *in)
     while (s->next_te < meta_n_time_events &&
            meta_time_events[s->next_te] <= s->t0 + fmu_time_eps(s->t0))
         s->next_te++;
+    /* the initial event iteration of the model_event hook (a no-op without it) */
+    for (int i = 0; i < MODEL_NX; i++) s->x_nominal[i] = meta_x_nominal[i];
+    s->terminate = 0;
+    for (s->event_pass = 0; s->event_pass < FMU_MAX_EVENT_PASSES; s->event_pass++) {
+        model_event_info ev;
+        memset(&ev, 0, sizeof ev);
+        ev.initial = 1;
+        ev.pass = s->event_pass;
+        ev.x_nominal = s->x_nominal;
+        model_event(s->p, s->time, s->x, s->z, s->u, &ev);
+        if (ev.terminate) s->terminate = 1;
+        if (!ev.again || ev.terminate) break;
+    }
+    s->event_pass = 0;
     s->init_dirty = 0;
     s->last_ok_time = s->time;
     fmu_invalidate(in);
@@ -197,6 +235,57 @@ int fmu_handle_due_events(instance *in)
                 fmu_next_event_time(in));
     }
     return ran;
+}
+
+void fmu_get_indicators(instance *in, double *g)
+{
+    const fmu_data *s = &in->s;
+    for (int k = 0; k < MODEL_NEVENT; k++) g[k] = 1.0; /* a model without the hook: no crossings */
+    model_event_indicators(s->p, s->time, s->x, s->z, s->u, g);
+}
+
+void fmu_event_pass(instance *in, fmi2EventInfo *info)
+{
+    fmu_data *s = &in->s;
+    model_event_info ev;
+    memset(&ev, 0, sizeof ev);
+    ev.time_event = fmu_handle_due_events(in);
+    ev.pass = s->event_pass++;
+    ev.x_nominal = s->x_nominal;
+    model_event(s->p, s->time, s->x, s->z, s->u, &ev);
+    fmu_invalidate(in);
+    if (ev.x_changed || ev.terminate || ev.again)
+        fmu_log(in, fmi2OK, "logEvents", "event pass %d at t=%.17g:%s%s%s", ev.pass, s->time,
+                ev.x_changed ? " states reset" : "", ev.again ? " another pass needed" : "",
+                ev.terminate ? " terminate" : "");
+    if (ev.pass + 1 >= FMU_MAX_EVENT_PASSES && ev.again) {
+        fmu_log(in, fmi2Warning, "logStatusWarning",
+                "event iteration at t=%.17g did not settle after %d passes: stopped", s->time,
+                FMU_MAX_EVENT_PASSES);
+        ev.again = 0;
+    }
+    if (ev.terminate) s->terminate = 1;
+    info->newDiscreteStatesNeeded = ev.again && !ev.terminate ? fmi2True : fmi2False;
+    info->terminateSimulation = ev.terminate ? fmi2True : fmi2False;
+    info->nominalsOfContinuousStatesChanged = ev.nominals_changed ? fmi2True : fmi2False;
+    info->valuesOfContinuousStatesChanged = ev.x_changed ? fmi2True : fmi2False;
+    double te = fmu_next_event_time(in);
+    info->nextEventTimeDefined = isfinite(te) ? fmi2True : fmi2False;
+    info->nextEventTime = isfinite(te) ? te : 0.0;
+}
+
+int fmu_event_iteration(instance *in, int *x_changed)
+{
+    fmi2EventInfo info;
+    int changed = 0;
+    in->s.event_pass = 0;
+    do {
+        fmu_event_pass(in, &info);
+        if (info.valuesOfContinuousStatesChanged) changed = 1;
+    } while (info.newDiscreteStatesNeeded);
+    in->s.event_pass = 0;
+    if (x_changed) *x_changed = changed;
+    return info.terminateSimulation == fmi2True;
 }
 
 void fmu_redo_update(instance *in)

@@ -1,10 +1,13 @@
 /*
  * fmu_me.c - fmi2 functions specific to Model Exchange.
  *
- * The model has no event indicators (no state events); the only events are
- * time events: sample instants t0 + k*period and the declared time events.
- * They are announced through fmi2EventInfo.nextEventTime so that the
- * importer's integrator stops exactly there and calls fmi2NewDiscreteStates.
+ * Events: time events (sample instants t0 + k*period and the declared time
+ * events, announced through fmi2EventInfo.nextEventTime so that the
+ * importer's integrator stops exactly there), state events (sign changes of
+ * the model's event indicators, found by the importer) and step events
+ * (fmi2CompletedIntegratorStep, if the model has "step_events").  At each,
+ * the importer calls fmi2NewDiscreteStates until newDiscreteStatesNeeded is
+ * false; every call is one pass of the event iteration (fmu_event_pass).
  */
 #include <math.h>
 #include <string.h>
@@ -41,6 +44,7 @@ fmi2Status fmi2EnterEventMode(fmi2Component c)
     instance *in = (instance *)c;
     if (me_guard(in, "fmi2EnterEventMode", M_EVENT | M_CONT)) return fmi2Error;
     in->s.mode = M_EVENT;
+    in->s.event_pass = 0;
     return fmi2OK;
 }
 
@@ -49,15 +53,7 @@ fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *info)
     instance *in = (instance *)c;
     if (me_guard(in, "fmi2NewDiscreteStates", M_EVENT)) return fmi2Error;
     if (!info) return fmu_error(in, "fmi2NewDiscreteStates: eventInfo is NULL");
-    fmu_handle_due_events(in);
-    /* one update per instant is enough: the model has no event iteration */
-    info->newDiscreteStatesNeeded = fmi2False;
-    info->terminateSimulation = fmi2False;
-    info->nominalsOfContinuousStatesChanged = fmi2False;
-    info->valuesOfContinuousStatesChanged = fmi2False; /* x is never re-initialised */
-    double te = fmu_next_event_time(in);
-    info->nextEventTimeDefined = isfinite(te) ? fmi2True : fmi2False;
-    info->nextEventTime = isfinite(te) ? te : 0.0;
+    fmu_event_pass(in, info);
     return fmi2OK;
 }
 
@@ -66,6 +62,7 @@ fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c)
     instance *in = (instance *)c;
     if (me_guard(in, "fmi2EnterContinuousTimeMode", M_EVENT)) return fmi2Error;
     in->s.mode = M_CONT;
+    in->s.event_pass = 0;
     in->s.redo_ok = 0; /* inputs set from now on are continuous-time changes */
     return fmi2OK;
 }
@@ -78,9 +75,12 @@ fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean noSetFMUStat
     if (me_guard(in, "fmi2CompletedIntegratorStep", M_CONT)) return fmi2Error;
     if (!enterEventMode || !terminateSimulation)
         return fmu_error(in, "fmi2CompletedIntegratorStep: NULL argument");
-    /* no step events; time events are signalled through nextEventTime */
-    *enterEventMode = fmi2False;
+    /* step events only if the model asks for them; time events are signalled
+       through nextEventTime, state events through the event indicators */
+    const fmu_data *s = &in->s;
+    *enterEventMode = MODEL_STEP_EVENTS && model_step_event(s->p, s->time, s->x, s->z, s->u) ? fmi2True : fmi2False;
     *terminateSimulation = fmi2False;
+    if (*enterEventMode) fmu_log(in, fmi2OK, "logEvents", "step event at t=%.17g", s->time);
     return fmi2OK;
 }
 
@@ -129,9 +129,14 @@ fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real eventIndicators[], s
     instance *in = (instance *)c;
     if (me_guard(in, "fmi2GetEventIndicators", M_INIT | M_EVENT | M_CONT | M_TERMINATED | M_ERROR))
         return fmi2Error;
-    /* numberOfEventIndicators = 0 */
-    if (check_array(in, "fmi2GetEventIndicators", eventIndicators, ni, 0, "eventIndicators"))
+    if (check_array(in, "fmi2GetEventIndicators", eventIndicators, ni, MODEL_NEVENT, "eventIndicators"))
         return fmi2Error;
+    if (in->s.mode == M_INIT) fmu_ensure_initialized(in);
+    if (MODEL_NEVENT > 0) {
+        double g[NEA];
+        fmu_get_indicators(in, g);
+        memcpy(eventIndicators, g, ni * sizeof(double));
+    }
     return fmi2OK;
 }
 
@@ -152,6 +157,6 @@ fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x_nominal
     if (me_guard(in, "fmi2GetNominalsOfContinuousStates", M_ANY)) return fmi2Error;
     if (check_array(in, "fmi2GetNominalsOfContinuousStates", x_nominal, nx, MODEL_NX, "x_nominal"))
         return fmi2Error;
-    memcpy(x_nominal, meta_x_nominal, nx * sizeof(double));
+    memcpy(x_nominal, in->s.x_nominal, nx * sizeof(double));
     return fmi2OK;
 }

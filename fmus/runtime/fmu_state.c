@@ -12,7 +12,7 @@
 #include "instance.h"
 
 #define STATE_MAGIC 0x534d5546u /* "FUMS" little endian */
-#define STATE_VERSION 1u
+#define STATE_VERSION 2u
 
 typedef struct {
     unsigned magic;
@@ -152,6 +152,8 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
     for (size_t k = 0; k < nKnown; k++) {
         if (!fmu_vr_ok(in, fn, vKnown_ref[k])) return fmi2Error;
         int kind = meta_vr_kind[vKnown_ref[k]], i = meta_vr_index[vKnown_ref[k]];
+        if (meta_vr_type[vKnown_ref[k]] != T_REAL)
+            return fmu_error(in, "%s: known %s is not a Real variable", fn, meta_vr_name[vKnown_ref[k]]);
         if (kind == VK_STATE) xs[i] += dvKnown[k];
         else if (kind == VK_INPUT) us[i] += dvKnown[k];
         else
@@ -163,6 +165,8 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
     for (size_t k = 0; k < nUnknown; k++) {
         if (!fmu_vr_ok(in, fn, vUnknown_ref[k])) return fmi2Error;
         int kind = meta_vr_kind[vUnknown_ref[k]], i = meta_vr_index[vUnknown_ref[k]];
+        if (meta_vr_type[vUnknown_ref[k]] != T_REAL)
+            return fmu_error(in, "%s: unknown %s is not a Real variable", fn, meta_vr_name[vUnknown_ref[k]]);
         if (kind == VK_DER) need_dx = 1;
         else if (kind == VK_OUTPUT || (kind == VK_STATE && meta_x_output[i] >= 0)) need_y = 1;
         else

@@ -176,4 +176,44 @@ model_status model_check_set(model_kind kind, int index, double value, const cha
 model_status model_check_eval(const double *p, double t, const double *x, const double *z,
                               const double *u, const char **message);
 
+/* ---------------------------------------------------------------------
+ * Optional event hooks (weak defaults: no indicators, no state events,
+ * no step events).  See "Events" in the header comment.
+ * ------------------------------------------------------------------- */
+
+/* g[k] = event indicator k (MODEL_NEVENT values; model.json "event_indicators").
+   A state event is a sign change of some g[k] between two points of
+   continuous time.  Primal only (no duals). */
+void model_event_indicators(const double *p, double t, const double *x, const double *z,
+                            const double *u, double *g);
+
+/* What one pass of model_event reports back (all fields are 0 on entry). */
+typedef struct {
+    /* in */
+    int time_event;      /* 1: a time event was processed in this pass (model_update ran) */
+    int initial;         /* 1: the event iteration at the end of initialisation */
+    int pass;            /* 0, 1, ...: passes already done at this instant */
+    double *x_nominal;   /* MODEL_NX nominals of x: the hook may change them */
+    /* out */
+    int x_changed;       /* the hook changed x (a state reset) */
+    int nominals_changed;/* the hook changed x_nominal */
+    int again;           /* another pass at this instant is needed (newDiscreteStatesNeeded) */
+    int terminate;       /* stop the simulation here (terminateSimulation) */
+} model_event_info;
+
+/* Called at every event instant, once per pass of the event iteration: ME
+   fmi2NewDiscreteStates (one pass per call), CS after a located state event,
+   a step event or a time event inside fmi2DoStep, and at the end of
+   initialisation.  It may change x (state reset: set ev->x_changed), z and
+   x_nominal.  It is also called at instants where nothing happened (an
+   importer may enter event mode at any time), so it must be idempotent:
+   decide from the current (t, x, z, u), never from "an event fired". */
+void model_event(const double *p, double t, double *x, double *z, const double *u,
+                 model_event_info *ev);
+
+/* Called by ME fmi2CompletedIntegratorStep and by CS after each internal
+   step, only if model.json has "step_events": true.  Return 1 to enter event
+   mode now (a step event); model_event then runs. */
+int model_step_event(const double *p, double t, const double *x, const double *z, const double *u);
+
 #endif /* FMUS_MODEL_API_H */

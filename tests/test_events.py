@@ -1,0 +1,192 @@
+"""Model exchange with events: our loop against fmpy's, closed-form bounce times, termination.
+
+fmpy is the reference simulator: for every event FMU we build, ``FmuSystem.simulate`` (CVode,
+and RK4 at a small grid step) must give fmpy's model-exchange result on the same output grid,
+every Real output within ``RTOL`` relative plus an absolute floor of ``FLOOR`` times the
+output's largest magnitude (so values crossing zero are compared sensibly).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import subprocess
+import sys
+
+import fmpy
+import numpy as np
+import pytest
+from fmpy import read_model_description
+
+from fmu_falsifier.fmu import FmuSystem
+from fmu_falsifier.fmu.events import IndicatorWatch, locate_crossing
+from fmu_falsifier.stl import robustness
+
+RTOL = 1e-6
+FLOOR = 1e-7
+TIGHT = dict(rtol=1e-12, atol=1e-14)   # our CVode, against fmpy's CVode at relative_tolerance 1e-12
+DT = 0.01
+
+
+# -- root location on a pure-numpy case ---------------------------------------------------------
+def test_root_of_one_indicator_is_located_on_its_far_side():
+    g = lambda t: np.array([math.cos(t)])  # noqa: E731
+    watch = IndicatorWatch(g(0.0))
+    t = locate_crossing(g, watch, 0.0, 3.0, watch.crossed(g(3.0)), tol=1e-12)
+    assert abs(t - math.pi / 2) <= 2e-12
+    assert math.cos(t) <= 0.0          # the indicator has crossed where the event is handled
+
+
+def test_the_earliest_of_several_crossings_wins():
+    g = lambda t: np.array([2.5 - t, t - 1.25, 7.0])  # noqa: E731
+    watch = IndicatorWatch(g(0.0))
+    assert watch.crossed(g(3.0)) == [0, 1]
+    t = locate_crossing(g, watch, 0.0, 3.0, [0, 1], tol=1e-13)
+    assert 1.25 <= t <= 1.25 + 1e-12
+
+
+def test_an_indicator_leaving_zero_is_not_an_event():
+    watch = IndicatorWatch(np.array([0.0, 1.0]))
+    assert watch.crossed(np.array([0.5, 0.5])) == []
+    watch.accept(np.array([0.5, 0.5]))
+    assert watch.crossed(np.array([-0.1, 0.5])) == [0]
+    assert watch.crossed(np.array([0.2, 0.0])) == [1]      # reaching zero is a crossing
+
+
+# -- the bouncing ball ---------------------------------------------------------------------------
+G, E, H0 = 9.81, 0.7, 1.0
+
+
+def bounce_times(n: int) -> list[float]:
+    """Impacts of a ball dropped from H0 with restitution E (closed form)."""
+    t = math.sqrt(2 * H0 / G)
+    v = G * t
+    out = [t]
+    for _ in range(n - 1):
+        v *= E
+        t += 2 * v / G
+        out.append(t)
+    return out
+
+
+def push(times: np.ndarray) -> np.ndarray:
+    """An upward push while flying, then a force above the weight after the ball has settled."""
+    return np.where((times >= 1.2) & (times < 1.5), 15.0, 0.0) + np.where(times >= 3.2, 12.0, 0.0)
+
+
+def fmpy_reference(path, times: np.ndarray, inputs: dict[str, np.ndarray], names, start=None):
+    """fmpy's model-exchange run on our grid, inputs held over each grid interval as ours are."""
+    signal = None
+    if inputs:
+        keys = list(inputs)
+        rows = [(times[0], *(inputs[k][0] for k in keys))]
+        for k in range(1, len(times)):
+            if any(inputs[n][k] != inputs[n][k - 1] for n in keys):   # a jump: the left value first
+                rows.append((times[k], *(inputs[n][k - 1] for n in keys)))
+            rows.append((times[k], *(inputs[n][k] for n in keys)))
+        signal = np.array(rows, dtype=[("time", float)] + [(k, float) for k in keys])
+    return fmpy.simulate_fmu(str(path), fmi_type="ModelExchange", start_time=float(times[0]),
+                             stop_time=float(times[-1]), output_interval=float(times[1] - times[0]),
+                             relative_tolerance=1e-12, record_events=False, output=list(names),
+                             input=signal, start_values=start or {})
+
+
+def assert_matches(ours, ref, names, label):
+    n = len(ours.times)
+    assert np.allclose(ref["time"][:n], ours.times, rtol=0, atol=1e-12), label
+    assert len(ref) == n, f"{label}: fmpy recorded {len(ref)} rows, we {n}"
+    for name in names:
+        a, b = ours[name], ref[name]
+        bound = RTOL * np.abs(b) + FLOOR * max(1.0, float(np.abs(b).max()))
+        bad = np.flatnonzero(np.abs(a - b) > bound)
+        assert not len(bad), (f"{label}: {name} differs from fmpy first at t={ours.times[bad[0]]:g}: "
+                              f"{a[bad[0]]!r} vs {b[bad[0]]!r} (worst {np.abs(a - b).max():.3g})")
+
+
+@pytest.fixture(scope="module")
+def ball(fmu_path):
+    path = fmu_path("BouncingBall")
+    with FmuSystem(path) as system:
+        yield path, system
+
+
+@pytest.mark.parametrize("solver", ["cvode", "rk4"])
+@pytest.mark.parametrize("pushed", [False, True], ids=["dropped", "pushed"])
+def test_ball_matches_fmpy(ball, solver, pushed):
+    path, system = ball
+    times = np.arange(401) * DT
+    inputs = {"F": push(times)} if pushed else {}
+    ours = system.simulate(inputs, times, solver=solver, **TIGHT)
+    ref = fmpy_reference(path, times, inputs, system.output_names)
+    assert_matches(ours, ref, system.output_names, f"BouncingBall {solver}")
+    assert ours.termination is None
+
+
+@pytest.mark.parametrize("solver", ["cvode", "rk4"])
+def test_ball_bounces_when_the_closed_form_says(ball, solver):
+    _, system = ball
+    tr = system.simulate({}, np.arange(201) * DT, solver=solver, **TIGHT)
+    expected = bounce_times(4)
+    assert len(tr.events) == 4
+    assert np.allclose(tr.events, expected, rtol=0, atol=1e-9), (tr.events, expected)
+    kinds = {e.kind for e in tr.info["events"]}
+    assert kinds == {"state"} and all(e.states_changed for e in tr.info["events"])
+
+
+@pytest.mark.parametrize("solver", ["cvode", "rk4"])
+def test_ball_never_falls_through_the_floor(ball, solver):
+    _, system = ball
+    times = np.arange(301) * DT
+    for inputs in ({}, {"F": push(times)}):
+        tr = system.simulate(inputs, times, solver=solver)
+        assert tr["h"].min() >= -1e-9, (solver, tr["h"].min())
+        rob = robustness("always[0,3](h > -0.01)", tr)
+        assert rob.value > 0
+        if not inputs:   # it comes to rest on the floor: the margin is exactly the 0.01
+            assert abs(rob.value - 0.01) <= 1e-9, rob.value
+
+
+def test_gradient_run_with_events_records_them_and_says_it_is_not_exact(ball):
+    _, system = ball
+    times = np.arange(101) * DT
+    tr = system.simulate({}, times, solver="rk4", record_stages=True)
+    assert tr.stages is not None and tr.stages.state_events
+    k, t = tr.stages.state_events[0]
+    assert times[k] < t <= times[k + 1] and abs(t - bounce_times(1)[0]) < 1e-9
+    assert any("stage Jacobians do not include the event" in n for n in tr.info["notes"])
+    assert tr.stages.jac.shape[0] == len(times) - 1 and np.all(np.isfinite(tr.stages.jac))
+
+
+def test_non_real_outputs_are_skipped_with_a_note(ball):
+    _, system = ball
+    assert system.output_names == ("h", "v")
+    tr = system.simulate({}, np.arange(11) * DT)
+    assert any("bounces (Integer)" in n and "resting (Boolean)" in n for n in tr.info["notes"])
+
+
+def test_cli_simulate_gives_the_same_ball(ball, tmp_path):
+    path, system = ball
+    out = tmp_path / "ball.csv"
+    proc = subprocess.run([sys.executable, "-m", "fmu_falsifier.cli", "simulate", str(path), "--stop", "3",
+                           "--grid", "0.01", "--csv", str(out)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    with out.open() as fh:
+        rows = list(csv.DictReader(fh))
+    times = np.array([float(r["time"]) for r in rows])
+    assert len(times) == 301 and abs(times[-1] - 3.0) < 1e-12
+    ref = fmpy_reference(path, times, {}, system.output_names)
+    for name in system.output_names:
+        a = np.array([float(r[name]) for r in rows])
+        b = ref[name]
+        assert np.all(np.abs(a - b) <= 1e-5 * np.abs(b) + 1e-6 * max(1.0, np.abs(b).max())), name
+    h = np.array([float(r["h"]) for r in rows])
+    assert h.min() >= -1e-9
+
+
+def test_co_simulation_of_the_ball_still_runs(ball):
+    path, _ = ball
+    if read_model_description(str(path)).coSimulation is None:
+        pytest.skip("this build of the ball has no co-simulation interface")
+    with FmuSystem(path, interface="cs") as cs:
+        tr = cs.simulate({}, np.arange(301) * DT)
+    assert tr["h"].min() >= -1e-6 and tr.termination is None

@@ -192,10 +192,12 @@ def _states(inst, buf, x: np.ndarray | None, changed: bool) -> np.ndarray:
     return buf.x_np.copy()
 
 
-def event_mode(inst, buf, name: str, x: np.ndarray) -> EventUpdate:
-    """One event instant: enter event mode, iterate, and (unless terminating) return to
-    continuous-time mode."""
+def event_mode(inst, buf, name: str, x: np.ndarray, on_entry: Callable[[], None] | None = None) -> EventUpdate:
+    """One event instant: enter event mode, ``on_entry()`` (e.g. set the discrete inputs), iterate,
+    and (unless terminating) return to continuous-time mode."""
     inst.lifecycle("enterEventMode")
+    if on_entry is not None:
+        on_entry()
     update = event_iteration(inst, buf, name, x)
     if not update.terminate:
         inst.lifecycle("enterContinuousTimeMode")

@@ -92,6 +92,12 @@ class MeLoop:
         self._getDx, self._setReal = f["fmi2GetDerivatives"], f["fmi2SetReal"]
         self._getReal = f["fmi2GetReal"]
         self.c = c
+        # Real inputs with variability="discrete" may only be set in event mode (FMI 2.0 3.2.3):
+        # they are set there, at an input event, when they change at a grid point
+        names, variables = system.input_names, system.variables
+        self.discrete_inputs = [i for i, n in enumerate(names) if variables[n].variability == "discrete"]
+        self.continuous_inputs = [i for i in range(len(names)) if i not in self.discrete_inputs]
+        self.inputs_now: np.ndarray | None = None
 
     # primitive, checked calls ----------------------------------------------------------------
     def rhs(self, t: float, x: np.ndarray) -> np.ndarray:
@@ -111,10 +117,23 @@ class MeLoop:
         self.inst.check(function, status)
 
     def set_inputs(self, u: np.ndarray) -> None:
+        """Set the continuous inputs (all of them unless some are discrete, see ``set_discrete_inputs``)."""
         buf = self.buf
-        if buf.nu:
+        self.inputs_now = u
+        if self.discrete_inputs:
+            if self.continuous_inputs:
+                vrs = [buf.input_vr[i] for i in self.continuous_inputs]
+                self.inst.set_real(vrs, [float(u[i]) for i in self.continuous_inputs])
+        elif buf.nu:
             buf.u_np[:] = u
             self.inst.check("fmi2SetReal", self._setReal(self.c, buf.input_vr, buf.nu, buf.u))
+
+    def set_discrete_inputs(self) -> None:
+        """Set the discrete inputs to their current values (the instance is in event mode)."""
+        u = self.inputs_now
+        if self.discrete_inputs and u is not None:
+            vrs = [self.buf.input_vr[i] for i in self.discrete_inputs]
+            self.inst.set_real(vrs, [float(u[i]) for i in self.discrete_inputs])
 
     def outputs(self) -> np.ndarray:
         buf = self.buf
@@ -157,6 +176,10 @@ class MeLoop:
             res.stages = stages
         cvode = _Cvode(self, x, times[0], req) if req.solver == "cvode" else None
         watching = self.buf.nz > 0
+        if watching and cvode is None and self._overrides("_rk4"):
+            raise FmuError("this loop's RK4 hook assumes whole substeps (the sampled-data gradient), but the "
+                           "FMU has event indicators whose crossings cut substeps; use another gradient "
+                           "mode for it", fmu=self.sys.name)
         self.watch, self.termination, self.event_cause = None, None, None
         jumps = np.ones(n, bool)
         jumps[1:] = np.any(w[:, 1:] != w[:, :-1], axis=0)
@@ -171,15 +194,19 @@ class MeLoop:
                 if cvode is not None and k > 0:
                     cvode.reset(t, x)
             self._set_state(t, x)
+            if k > 0 and self.discrete_inputs and np.any(w[self.discrete_inputs, k] != w[self.discrete_inputs, k - 1]):
+                due.append("input")   # a discrete input changes: it is set in event mode
             if watching:
                 z = events.read_indicators(self.inst, self.buf)
                 if self.watch is None:
                     self.watch = IndicatorWatch(z)
                 else:
                     now = self.watch.crossed(z)
-                    if now and not due:
-                        due, crossed = ["input"], now
-                    elif not now:
+                    if now:   # a crossing at the end of the last step, or one the new inputs made
+                        crossed = sorted(set(crossed) | set(now))
+                        if "state" not in due and "input" not in due:
+                            due.append("input")
+                    else:
                         self.watch.accept(z)
             if due or _due(next_event, t):  # events at this grid point: handled before recording
                 x, next_event = self._event_now(t, x, res, stages, k, cvode, due, crossed, next_event)
@@ -234,6 +261,10 @@ class MeLoop:
             self._cut(res, kept, float(times[kept - 1]) if kept else None)
         return res
 
+    def _overrides(self, name: str) -> bool:
+        """True when a subclass replaces the hook ``name`` (the watched RK4 path bypasses ``_rk4``)."""
+        return any(name in vars(c) for c in type(self).__mro__ if c is not MeLoop and issubclass(c, MeLoop))
+
     def _event_now(self, t, x, res, stages, k, cvode, causes, crossed, next_event):
         """Every event due at ``t`` (state, input, step, then any time events at ``t``)."""
         if causes:
@@ -271,7 +302,8 @@ class MeLoop:
         """
         kind, crossed = self.event_cause or ("time", ())
         self.event_cause = None
-        update = events.event_mode(self.inst, self.buf, self.sys.name, x)
+        update = events.event_mode(self.inst, self.buf, self.sys.name, x,
+                                   self.set_discrete_inputs if self.discrete_inputs else None)
         x_new, next_event = update.x, update.next_event
         if _due(next_event, t):
             # FMI 2.0 requires nextEventTime > time after the event iteration; an FMU that reports

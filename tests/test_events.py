@@ -146,6 +146,93 @@ def test_ball_never_falls_through_the_floor(ball, solver):
             assert abs(rob.value - 0.01) <= 1e-9, rob.value
 
 
+def _window(times: np.ndarray, inside: float, outside: float, a: float = 1.0, b: float = 2.5) -> np.ndarray:
+    return np.where((times >= a) & (times < b), inside, outside)
+
+
+# Every feature FMU with events: name -> (start values, input cases on the grid). Start values
+# keep step-event switching points off the grid (a tie there is decided by round-off).
+EVENT_FMUS: dict[str, tuple[dict, dict]] = {
+    "BouncingBall": ({}, {"pushed": lambda t: {"F": push(t)}}),
+    "Thermostat": ({}, {"warm spell": lambda t: {"T_amb": _window(t, 25.0, 10.0)}}),
+    "Quantizer": ({}, {"steps": lambda t: {"u": _window(t, 1.3, 0.0) - 0.7 * (t >= 3.0)}}),
+    "Terminator": ({}, {"flood": lambda t: {"q_in": _window(t, 1.8, 1.0)}}),
+    "StepEvents": ({"x": 0.005}, {"faster": lambda t: {"u": _window(t, 0.3, 0.0)}}),
+    "DiscreteController": ({}, {"set point and disturbance": lambda t: {"r": _window(t, 1.5, 1.0),
+                                                                          "d": _window(t, 0.4, 0.0, 2.0, 3.5)}}),
+    "VanDerPol": ({}, {}),
+}
+CASES = [(name, case) for name, (_, cases) in EVENT_FMUS.items() for case in ["default", *cases]]
+
+
+def _built(fmu_path, name: str):
+    try:
+        return fmu_path(name)
+    except FileNotFoundError:
+        pytest.skip(f"{name} is not among the FMUs fmus/build.py builds (branch h-fmus not merged)")
+
+
+def test_every_event_fmu_we_build_is_compared_with_fmpy(fmu_dir):
+    with_events = sorted(p.stem for p in fmu_dir.glob("*.fmu")
+                         if read_model_description(str(p)).modelExchange is not None
+                         and (read_model_description(str(p)).numberOfEventIndicators or 0) > 0)
+    assert "BouncingBall" in with_events
+    missing = [n for n in with_events if n not in EVENT_FMUS]
+    assert not missing, f"FMUs with event indicators not compared with fmpy here: {missing}"
+
+
+@pytest.mark.parametrize("solver", ["cvode", "rk4"])
+@pytest.mark.parametrize("name,case", CASES, ids=[f"{n}-{c}" for n, c in CASES])
+def test_event_fmu_matches_fmpy(fmu_path, name, case, solver):
+    path = _built(fmu_path, name)
+    start, cases = EVENT_FMUS[name]
+    times = np.arange(501) * DT
+    inputs = {} if case == "default" else cases[case](times)
+    with FmuSystem(path) as system:
+        ours = system.simulate(inputs, times, start, solver=solver, **TIGHT)
+        ref = fmpy_reference(path, times, inputs, system.output_names, start)
+        assert_matches(ours, ref, system.output_names, f"{name} ({case}, {solver})")
+
+
+@pytest.mark.parametrize("solver", ["cvode", "rk4"])
+def test_termination_ends_the_trace_early_with_a_note(fmu_path, solver):
+    path = _built(fmu_path, "Terminator")
+    times = np.arange(501) * DT
+    with FmuSystem(path) as system:
+        tr = system.simulate({}, times, solver=solver, **TIGHT)
+    assert tr.termination is not None and tr.termination in tr.info["notes"]
+    t_end = tr.events[-1]
+    assert 1.0 < t_end < 5.0 and tr.times[-1] < t_end < tr.times[-1] + DT
+    assert len(tr.times) == tr.states.shape[1] == tr.inputs.shape[1] < len(times)
+    assert f"t={t_end:.9g}" in tr.termination and "fmi2NewDiscreteStates" in tr.termination
+    assert tr.info["events"][-1].kind == "state"
+
+
+def test_step_events_switch_where_the_steps_end(fmu_path):
+    """StepEvents flips direction at the first grid point with x >= 1 (its only step ends there)."""
+    path = _built(fmu_path, "StepEvents")
+    times = np.arange(501) * DT
+    with FmuSystem(path) as system:
+        tr = system.simulate({}, times, {"x": 0.005}, solver="rk4")
+    assert [e.kind for e in tr.info["events"]] == ["step", "step"]
+    assert np.allclose(tr.events, [1.0, 3.01], atol=1e-12)
+    k = int(round(1.0 / DT))
+    assert tr["x"][k] > 1.0 > tr["x"][k + 1]   # the switch is recorded at the grid point: x falls after it
+
+
+def test_a_grid_point_records_the_values_after_its_event(fmu_path):
+    """The sampled controller's held output changes at the sample instant itself, as in fmpy."""
+    path = _built(fmu_path, "DiscreteController")
+    times = np.arange(101) * DT
+    with FmuSystem(path) as system:
+        tr = system.simulate({}, times, solver="rk4")
+    uh = tr["uh"]
+    k = int(round(0.1 / DT))   # the first sample after the start
+    assert uh[k] != uh[k - 1] and uh[k + 1] == uh[k]
+    assert any(abs(e - 0.1) < 1e-12 and "time" in ev.kind for e, ev in zip(tr.events, tr.info["events"],
+                                                                             strict=True))
+
+
 def test_gradient_run_with_events_records_them_and_says_it_is_not_exact(ball):
     _, system = ball
     times = np.arange(101) * DT

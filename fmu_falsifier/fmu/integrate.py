@@ -194,20 +194,7 @@ class MeLoop:
                 if cvode is not None and k > 0:
                     cvode.reset(t, x)
             self._set_state(t, x)
-            if k > 0 and self.discrete_inputs and np.any(w[self.discrete_inputs, k] != w[self.discrete_inputs, k - 1]):
-                due.append("input")   # a discrete input changes: it is set in event mode
-            if watching:
-                z = events.read_indicators(self.inst, self.buf)
-                if self.watch is None:
-                    self.watch = IndicatorWatch(z)
-                else:
-                    now = self.watch.crossed(z)
-                    if now:   # a crossing at the end of the last step, or one the new inputs made
-                        crossed = sorted(set(crossed) | set(now))
-                        if "state" not in due and "input" not in due:
-                            due.append("input")
-                    else:
-                        self.watch.accept(z)
+            due, crossed = self._grid_point_causes(k, w, due, crossed, watching)
             if due or _due(next_event, t):  # events at this grid point: handled before recording
                 x, next_event = self._event_now(t, x, res, stages, k, cvode, due, crossed, next_event)
             due, crossed = [], []
@@ -260,6 +247,25 @@ class MeLoop:
         if self.termination is not None:
             self._cut(res, kept, float(times[kept - 1]) if kept else None)
         return res
+
+    def _grid_point_causes(self, k: int, w: np.ndarray, due: list[str], crossed: list[int],
+                           watching: bool) -> tuple[list[str], list[int]]:
+        """Why an event happens at grid point ``k`` (its inputs set): what the last step left
+        ``due``, a discrete input that changes, an indicator that the new inputs moved across zero."""
+        d = self.discrete_inputs
+        if d and k > 0 and np.any(w[d, k] != w[d, k - 1]):
+            due = [*due, "input"]   # a discrete input changes: it is set in event mode
+        if watching:
+            z = events.read_indicators(self.inst, self.buf)
+            if self.watch is None:
+                self.watch = IndicatorWatch(z)
+            elif now := self.watch.crossed(z):   # a crossing at the end of the last step, or by the inputs
+                crossed = sorted(set(crossed) | set(now))
+                if "state" not in due and "input" not in due:
+                    due = [*due, "input"]
+            else:
+                self.watch.accept(z)
+        return due, crossed
 
     def _overrides(self, name: str) -> bool:
         """True when a subclass replaces the hook ``name`` (the watched RK4 path bypasses ``_rk4``)."""

@@ -646,7 +646,7 @@ def gen_model_description(m: Model) -> str:
         if v.vtype != "Real":  # only Real variables carry unit/nominal/derivative
             real = {k: val for k, val in real.items() if k in ("start", "min", "max")}
             for k in ("start", "min", "max"):
-                if real.get(k) is not None:
+                if real.get(k) is not None and v.vtype != "String":
                     real[k] = _typed_text(v.vtype, float(real[k]))
             if v.vtype == "String":
                 real["start"] = v.text

@@ -14,7 +14,9 @@
  * from the sub-step's start), the step is taken to the first point past the
  * crossing (within CS_EVENT_TOL), and the event iteration runs there, as ME
  * fmi2NewDiscreteStates would.  Step events (model_step_event) are checked
- * after each sub-step.  A model that asks to terminate ends the step at the
+ * after each sub-step, and an indicator that changed sign between the end of
+ * the last fmi2DoStep and the start of this one (inputs set at the
+ * communication point) triggers the event iteration there.  A model that asks to terminate ends the step at the
  * event: fmi2DoStep returns fmi2Discard, fmi2GetBooleanStatus(fmi2Terminated)
  * is true and fmi2GetRealStatus(fmi2LastSuccessfulTime) is the event time.
  */
@@ -120,6 +122,12 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
     s->time = currentCommunicationPoint; /* remove round-off between steps */
     /* an event exactly at the start point */
     if (time_event_due(in) && cs_event(in)) return fmi2Discard;
+    /* inputs set at this communication point may have moved an indicator across 0 */
+    if (MODEL_NEVENT > 0 && s->g_ref_valid) {
+        double g[NEA];
+        fmu_get_indicators(in, g);
+        if (crossed(s->g_ref, g) && cs_event(in)) return fmi2Discard;
+    }
 
     while (s->time < t_end - eps) {
         /* next sub-step end: the RK4 step, cut at the end and at events */
@@ -151,6 +159,10 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
     s->last_ok_time = t_end;
     if (time_event_due(in) && cs_event(in)) return fmi2Discard;
     fmu_invalidate(in);
+    if (MODEL_NEVENT > 0) {
+        fmu_get_indicators(in, s->g_ref);
+        s->g_ref_valid = 1;
+    }
     return worst;
 }
 

@@ -66,6 +66,7 @@ void fmu_set_defaults(instance *in)
     for (int i = 0; i < MODEL_NS; i++) strncpy(s->str[i], meta_s_start[i], MODEL_STRING_CAPACITY - 1);
     s->event_pass = 0;
     s->terminate = 0;
+    s->g_ref_valid = 0;
     s->time = s->t0 = s->last_ok_time = 0.0;
     s->sample_k = 1;
     s->next_te = 0;

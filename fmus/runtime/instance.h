@@ -85,6 +85,8 @@ typedef struct {
     int event_pass;         /* passes of the event iteration at the current instant */
     int terminate;          /* the model asked to terminate the simulation */
     char str[NSA][MODEL_STRING_CAPACITY]; /* String parameters */
+    double g_ref[NEA];      /* CS: event indicators at the end of the last fmi2DoStep */
+    int g_ref_valid;
 } fmu_data;
 
 typedef struct {

@@ -230,6 +230,11 @@ class FmuSystem:
         ``solver``: ``"rk4"`` (fixed step: ``substeps`` RK4 steps per grid interval; exact discrete
         adjoint with ``record_stages``) or ``"cvode"`` (BDF with ``rtol``/``atol``, re-initialized
         where an input jumps). Co-simulation FMUs use their own ``fmi2DoStep``.
+
+        Model exchange handles time, state and step events as fmpy does (see
+        :mod:`fmu_falsifier.fmu.integrate`): a grid point records the values after an event at
+        that instant, the trace's ``events`` are the event times, and a ``terminateSimulation``
+        ends the trace early with the reason in ``termination`` (and in ``info["notes"]``).
         """
         times = np.asarray(times, dtype=float)
         if times.ndim != 1 or len(times) < 2 or not np.all(np.diff(times) > 0):

@@ -277,3 +277,38 @@ def test_co_simulation_of_the_ball_still_runs(ball):
     with FmuSystem(path, interface="cs") as cs:
         tr = cs.simulate({}, np.arange(301) * DT)
     assert tr["h"].min() >= -1e-6 and tr.termination is None
+
+
+def test_check_no_longer_reports_a_false_violation_on_the_ball(ball, tmp_path):
+    """Issue 13: the ball used to fall through the floor and ``check`` reported a violation."""
+    path, _ = ball
+    spec = tmp_path / "ball.toml"
+    spec.write_text(f'''name = "ball"
+fmu = "{path}"
+horizon = 3.0
+grid = 0.01
+seed = 0
+
+[simulation]
+solver = "rk4"
+
+[inputs.F]
+range = [-5.0, 5.0]
+nominal = 0.0
+parameterization = "grid"
+
+[requirements.floor]
+formula = "always[0,3](h > -0.01)"
+
+[search]
+method = "ur+gd"
+
+[budget]
+max_simulations = 20
+max_seconds = 120
+''')
+    proc = subprocess.run([sys.executable, "-m", "fmu_falsifier.cli", "check", str(spec),
+                           "--out", str(tmp_path / "out")], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, (proc.stdout, proc.stderr)
+    line = proc.stdout.strip().splitlines()[-1]
+    assert line.startswith("held\tball/floor\trobustness=0.01\t"), line

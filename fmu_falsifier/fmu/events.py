@@ -38,7 +38,7 @@ from ..errors import FmuError
 
 ROOT_RTOL = 1e-12     # event times are located to ROOT_RTOL * max(1, |t|) (fixed-step RK4)
 MAX_ITERATIONS = 1000  # fmi2NewDiscreteStates calls per event instant
-MAX_EVENTS = 100000    # events per simulation (a chattering FMU is stopped with an error)
+MAX_EVENTS = 10000     # events per simulation (a chattering FMU is stopped with an error)
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,6 @@ Each class also subclasses the builtin a Python user would expect (``ValueError`
 from __future__ import annotations
 
 
-
 class FalsifierError(Exception):
     """Base class of every deliberate error: the CLI prints it without a traceback."""
 

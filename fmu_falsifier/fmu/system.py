@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +21,7 @@ import numpy as np
 from ..errors import FmuError, SignalError
 from ..names import did_you_mean
 from ..trace import Trace
-from . import jacobian
+from . import events, jacobian
 from .archive import open_archive
 from .instance import Buffers, Instance
 from .integrate import MeLoop, RunRequest, run_cs
@@ -62,6 +62,12 @@ class FmuSystem(VariableNames):
         self.sha256 = self.archive.sha256
         self.variables = read_variables(md)
         self.structure = read_structure(md, self.variables)
+        # only Real outputs are read (fmi2GetReal) so far; others are skipped and named in the traces
+        self.skipped_outputs = tuple(o for o in self.structure.outputs if self.variables[o].type != "Real")
+        if self.skipped_outputs:
+            real = tuple(o for o in self.structure.outputs if o not in self.skipped_outputs)
+            self.structure = replace(self.structure, outputs=real,
+                                     output_vr=tuple(self.variables[o].value_reference for o in real))
         me, cs = md.modelExchange, md.coSimulation
         if interface == "auto":
             interface = "me" if me is not None else "cs"
@@ -173,32 +179,12 @@ class FmuSystem(VariableNames):
         return x0, next_event
 
     def _event_iteration(self, inst: Instance) -> tuple[np.ndarray, float | None, bool]:
-        changed = False
-        next_event = None
-        for _ in range(1000):
-            needed, terminate, _, values_changed, defined, te = inst.lifecycle("newDiscreteStates")
-            changed |= bool(values_changed)
-            if terminate:
-                raise FmuError("the FMU asked to terminate the simulation", fmu=self.name,
-                               function="fmi2NewDiscreteStates", time=inst.time)
-            if not needed:
-                next_event = float(te) if defined else None
-                break
-        else:
-            raise FmuError("event iteration did not converge in 1000 iterations", fmu=self.name,
-                           time=inst.time)
-        buf = self._buf
-        if buf.nx:
-            inst.call("fmi2GetContinuousStates", buf.x, buf.nx)
-        return buf.x_np.copy(), next_event, changed
-
-    def event_update(self, inst: Instance, buf, t: float, x: np.ndarray):
-        """The event at ``t`` (event mode, event iteration, back to continuous-time mode):
-        ``(x after it, next time event, whether values changed)``."""
-        inst.lifecycle("enterEventMode")
-        x_new, next_event, changed = self._event_iteration(inst)
-        inst.lifecycle("enterContinuousTimeMode")
-        return x_new, next_event, changed
+        """The event iteration that ends initialization (termination here is an error, as in fmpy)."""
+        update = events.event_iteration(inst, self._buf, self.name)
+        if update.terminate:
+            raise FmuError("the FMU asked to terminate the simulation during initialization", fmu=self.name,
+                           function="fmi2NewDiscreteStates", time=inst.time)
+        return update.x, update.next_event, update.states_changed
 
     # -- simulation ------------------------------------------------------------------------------
     def input_matrix(self, inputs: Mapping[str, object] | None, times: np.ndarray) -> np.ndarray:
@@ -236,6 +222,11 @@ class FmuSystem(VariableNames):
         ``solver``: ``"rk4"`` (fixed step: ``substeps`` RK4 steps per grid interval; exact discrete
         adjoint with ``record_stages``) or ``"cvode"`` (BDF with ``rtol``/``atol``, re-initialized
         where an input jumps). Co-simulation FMUs use their own ``fmi2DoStep``.
+
+        Model exchange handles time, state and step events as fmpy does (see
+        :mod:`fmu_falsifier.fmu.integrate`): a grid point records the values after an event at
+        that instant, the trace's ``events`` are the event times, and a ``terminateSimulation``
+        ends the trace early with the reason in ``termination`` (and in ``info["notes"]``).
         """
         times = np.asarray(times, dtype=float)
         if times.ndim != 1 or len(times) < 2 or not np.all(np.diff(times) > 0):
@@ -260,12 +251,26 @@ class FmuSystem(VariableNames):
             res = run_cs(self, inst, self._buf, req, self._cs_state_vr())
         else:
             res = MeLoop(self, inst, self._buf).run(req, x0, next_event)
+        kept = res.states.shape[1]
         info = {"start": start, "solver": solver, "rtol": rtol, "atol": atol, "substeps": substeps,
                 "events": res.events, "jacobians": res.jac, "jacobian_method": method,
-                "interface": self.interface}
-        return Trace(times=times, states=res.states, outputs=res.outputs, inputs=w,
+                "interface": self.interface, "notes": self._notes(res)}
+        return Trace(times=times[:kept], states=res.states, outputs=res.outputs, inputs=w[:, :kept],
                      state_names=self.state_names, output_names=self.output_names,
-                     input_names=self.input_names, stages=res.stages, info=info)
+                     input_names=self.input_names, stages=res.stages, info=info,
+                     events=tuple(e.time for e in res.events), termination=res.termination)
+
+    def _notes(self, res) -> list[str]:
+        """What a reader of the trace must know: early termination, unread outputs, inexact stages."""
+        notes = [res.termination] if res.termination else []
+        if self.skipped_outputs:
+            types = ", ".join(f"{o} ({self.variables[o].type})" for o in self.skipped_outputs)
+            notes.append(f"outputs not recorded (only Real outputs are read): {types}")
+        cut = getattr(res.stages, "state_events", None)
+        if cut:
+            notes.append(f"{len(cut)} state event(s) inside RK4 substeps (first at t={cut[0][1]:.9g}): "
+                         "the recorded stage Jacobians do not include the event (no costate jumps yet)")
+        return notes
 
     def _cs_state_vr(self) -> tuple[int, ...]:
         return tuple(vr for vr in self.structure.state_vr)

@@ -46,7 +46,7 @@ PARAMETERIZATIONS = ("grid", "hold", "linear", "pchip")
 SOLVERS = ("rk4", "cvode", "radau", "lsoda")
 
 _TOP_KEYS = ("name", "description", "fmu", "horizon", "grid", "seed", "simulation", "confirmation",
-             "inputs", "initial", "parameters", "requirements", "search", "budget")
+             "inputs", "initial", "parameters", "requirements", "search", "budget", "markers")
 _SIM_KEYS = ("solver", "rtol", "atol", "substeps")
 _INPUT_KEYS = ("range", "nominal", "parameterization", "control_points", "varying_times", "min_step",
                "description")
@@ -510,6 +510,8 @@ def _validate(path: Path, text: str, data: dict[str, Any], system: Any, opener: 
     # -- requirements ----------------------------------------------------------------------------------
     requirements = _requirements(c, data, variables if system is not None else None, horizon, grid)
 
+    _check_markers(c, data)
+
     # -- search and budget -----------------------------------------------------------------------------
     search = c.table("", data, "search")
     c.keys("search", search, _SEARCH_KEYS)
@@ -536,6 +538,24 @@ def _validate(path: Path, text: str, data: dict[str, Any], system: Any, opener: 
                 method=method, method_options=dict(options), max_simulations=_int(max_sims),
                 max_seconds=None if max_secs is None else float(max_secs), max_linearizations=_int(max_lins),
                 seed=seed, data=data, text=text, _system=system)
+
+
+# -- pytest markers (for fmu_falsifier.pytest_plugin; the Spec keeps them in spec.data["markers"]) ----------
+_MARKER_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+
+
+def _check_markers(c: _Checker, data: dict[str, Any]) -> None:
+    """``markers = ["nightly", ...]``: pytest marker names given to every requirement of the spec."""
+    if "markers" not in data:
+        return
+    value = data["markers"]
+    if not isinstance(value, list):
+        c.add("", "markers", f'expected an array of marker names such as ["nightly"], found {_kind(value)}', value)
+        return
+    for m in value:
+        if not (isinstance(m, str) and _MARKER_NAME.match(m)):
+            c.add("", "markers", f"expected marker names (letters, digits, underscores; not starting with a "
+                  f"digit), found {_fmt(m)}", value)
 
 
 def _int(v: float | None) -> int | None:

@@ -1,0 +1,283 @@
+"""pytest plugin: each requirement of a spec file is one test, searched by the falsification engine.
+
+Requirements then live next to a project's other tests. Collection is opt-in: only the files that
+the ``falsify_specs`` ini setting names (paths or globs, relative to the ini file) are collected,
+and ``pyproject.toml`` or the ini file itself never is::
+
+    # pyproject.toml
+    [tool.pytest.ini_options]
+    falsify_specs = ["tests/requirements/*.toml"]
+    markers = ["nightly: long falsification runs"]
+
+    $ pytest -m falsify --falsify-budget 200 --falsify-out out/falsify --junitxml out/junit.xml
+
+A requirement passes when its budget is spent without a confirmed violation (the best robustness
+and the linearized worst-case margin are in ``user_properties``, so in the JUnit XML, and in a
+``falsify`` report section). It fails when falsified: the message gives the confirmed robustness,
+the critical time and predicate, and the counterexample CSV, written as ``fmu-falsify check
+--out`` writes it, that ``fmu-falsify replay SPEC CSV`` re-simulates. A spec with problems is a
+collection error naming the file and field. Every item carries the ``falsify`` marker, plus the
+names in the spec's ``markers = [...]`` key, for ``-m``. Items are independent, so
+``pytest -n N`` (pytest-xdist) runs them in parallel.
+
+The engine imports (numpy, fmpy, the search) happen when a spec is collected, not when pytest
+starts, so projects that have this package installed but collect no spec do not pay for them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import pytest
+
+from .errors import FalsifierError
+
+if TYPE_CHECKING:
+    from .margin import MarginEstimate
+    from .report import Artifacts
+    from .search.base import Result
+    from .spec import Spec
+
+INI_SPECS = "falsify_specs"
+MARKER = "falsify"
+#: Never collected, whatever the globs say: the project's own configuration files.
+NEVER_COLLECTED = ("pyproject.toml",)
+
+_SPEC_PATHS = pytest.StashKey[frozenset]()
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Options and configuration
+# ---------------------------------------------------------------------------------------------------------
+
+def positive_int(text: str) -> int:
+    """An argparse type: a whole number >= 1."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive whole number, got {text!r}")
+    return v
+
+
+def seed_int(text: str) -> int:
+    """An argparse type: a whole number >= 0."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative whole number, got {text!r}")
+    return v
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    group = parser.getgroup("fmu-falsify", "falsification of requirements in spec files (fmu-falsifier)")
+    group.addoption("--falsify-budget", type=positive_int, metavar="N", default=None,
+                    help="max simulations per requirement (overrides each spec's [budget] max_simulations)")
+    group.addoption("--falsify-seed", type=seed_int, metavar="N", default=None,
+                    help="search seed for every requirement (overrides each spec's seed)")
+    group.addoption("--falsify-out", metavar="DIR", default=None,
+                    help="write result.json, the counterexample CSV and plots under DIR/<spec>/<requirement> "
+                         "(default: the 'falsify' folder of pytest's basetemp)")
+    parser.addini(INI_SPECS, type="pathlist", default=[],
+                  help="spec files or globs (relative to the ini file; ** recurses) whose requirements are "
+                       "collected as tests; nothing is collected without it")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line("markers", f"{MARKER}: a requirement of an fmu-falsify spec file (one per test)")
+    config.stash[_SPEC_PATHS] = spec_paths(config)
+
+
+def spec_paths(config: pytest.Config) -> frozenset[Path]:
+    """The resolved files that the ``falsify_specs`` globs match, less the configuration files."""
+    found: set[Path] = set()
+    for pattern in config.getini(INI_SPECS):
+        for match in glob.glob(str(pattern), recursive=True):
+            found.add(Path(match).resolve())
+    never = {config.inipath.resolve()} if config.inipath is not None else set()
+    return frozenset(p for p in found if p.is_file() and p.name not in NEVER_COLLECTED and p not in never)
+
+
+def pytest_collect_file(file_path: Path, parent: pytest.Collector) -> SpecFile | None:
+    if file_path.resolve() in parent.config.stash.get(_SPEC_PATHS, frozenset()):
+        return SpecFile.from_parent(parent, path=file_path)
+    return None
+
+
+@pytest.fixture(scope="session")
+def falsify_out_dir(pytestconfig: pytest.Config, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Where the requirements' artifacts go: ``--falsify-out`` or ``<basetemp>/falsify``."""
+    given = pytestconfig.getoption("falsify_out")
+    if given is None:
+        return tmp_path_factory.mktemp("falsify", numbered=False)
+    out = Path(pytestconfig.invocation_params.dir, given)
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------------------
+# The engine of one requirement (what `fmu-falsify check --out` does for it)
+# ---------------------------------------------------------------------------------------------------------
+
+@dataclass
+class Verdict:
+    """One requirement searched: the result, where its artifacts are, and its worst-case margin."""
+
+    spec: Spec
+    requirement: str
+    result: Result
+    artifacts: Artifacts
+    margin: MarginEstimate | None = None
+    margin_note: str = ""
+
+    @property
+    def falsified(self) -> bool:
+        return self.result.falsified
+
+    @property
+    def label(self) -> str:
+        return f"{self.spec.name}/{self.requirement}"
+
+    def properties(self) -> list[tuple[str, object]]:
+        """``(name, value)`` pairs for pytest's ``user_properties`` (JUnit ``<properties>``)."""
+        s = self.result.summary()
+        props: list[tuple[str, object]] = [
+            ("verdict", "falsified" if self.falsified else "held"),
+            ("formula", self.spec.requirement(self.requirement).formula),
+            ("robustness", s["robustness"]), ("confirmed_robustness", s["confirmed_robustness"]),
+            ("critical_time", s["critical_time"]), ("critical_predicate", s["critical_predicate"]),
+            ("simulations", s["simulations"]), ("method", s["method"]), ("seed", s["seed"]),
+            ("stop_reason", s["stop_reason"]), ("artifacts", str(self.artifacts.directory))]
+        if self.artifacts.counterexample is not None:
+            props.append(("counterexample", str(self.artifacts.counterexample)))
+        if self.artifacts.best_input is not None:
+            props.append(("best_input", str(self.artifacts.best_input)))
+        if self.margin is not None:
+            props += [("worst_case_margin", self.margin.estimate),
+                      ("worst_case_vertex_robustness", self.margin.vertex_robustness)]
+        elif self.margin_note:
+            props.append(("worst_case_margin", f"not available: {self.margin_note}"))
+        return [(k, v) for k, v in props if v is not None]
+
+    def failure_message(self) -> str:
+        """What a falsified requirement's test says: verdict line first, then how to replay it."""
+        s = self.result.summary()
+        conf = s["confirmed_robustness"]
+        rob = conf if conf is not None else s["robustness"]
+        line = f"{self.label} falsified: confirmed robustness {rob:.6g}"
+        if s["critical_time"] is not None:
+            line += f", critical time {s['critical_time']:g} s"
+        if s["critical_predicate"]:
+            line += f", critical predicate {s['critical_predicate']}"
+        cex = self.artifacts.counterexample
+        return "\n".join([
+            line,
+            f"formula: {self.spec.requirement(self.requirement).formula}",
+            f"counterexample: {cex}",
+            f"replay: fmu-falsify replay {self.spec.path} {cex}",
+            f"search: {s['method']}, seed {s['seed']}, {s['simulations']} simulation(s), robustness "
+            f"{s['robustness']:.6g} with the search's solver"])
+
+    def held_text(self) -> str:
+        """What a held requirement's report section says (best robustness, margin, budget spent)."""
+        s = self.result.summary()
+        lines = [f"{self.label} held within budget: best robustness {s['robustness']:.6g} after "
+                 f"{s['simulations']} simulation(s) ({s['stop_reason']}; {s['method']}, seed {s['seed']})"]
+        if self.result.unconfirmed:
+            lines.append(f"{len(self.result.unconfirmed)} candidate(s) were negative with the search's solver "
+                         "but not when re-simulated at tight tolerance")
+        lines.append(self.margin.describe() if self.margin is not None
+                     else f"worst-case margin not available: {self.margin_note or 'not computed'}")
+        lines.append(f"best input: {self.artifacts.best_input}")
+        return "\n".join(lines)
+
+
+def run_requirement(spec: Spec, requirement: str, out_dir: Path, *, max_simulations: int | None = None,
+                    seed: int | None = None) -> Verdict:
+    """Search one requirement of ``spec`` within its budget; write the artifacts under ``out_dir``.
+
+    Raises :class:`~fmu_falsifier.errors.FalsifierError` when no simulation succeeded (that is an
+    error, not a pass). A held requirement also gets its linearized worst-case margin (two more
+    simulations); an FMU the margin refuses gets a note instead.
+    """
+    from .margin import worst_case_margin
+    from .report import write_artifacts
+    from .search.base import falsify
+
+    problem = spec.problem(requirement)
+    result = falsify(problem, search=spec.strategy(), budget=spec.budget(max_simulations=max_simulations),
+                     seed=spec.seed if seed is None else seed)
+    if result.best is None:
+        first = next((h.error for h in result.history if h.error), None)
+        raise FalsifierError(f"{spec.path}: requirement {requirement!r}: none of the {result.simulations} "
+                             f"simulation(s) succeeded" + (f"; the first failed with: {first}" if first else ""))
+    verdict = Verdict(spec, requirement, result, write_artifacts(out_dir, spec, requirement, problem, result))
+    if not result.falsified:
+        try:
+            verdict.margin = worst_case_margin(problem)
+        except (FalsifierError, ValueError) as exc:  # e.g. a sampled controller, a co-simulation FMU
+            verdict.margin_note = str(exc).splitlines()[0]
+    return verdict
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Collection: a spec file, one item per requirement
+# ---------------------------------------------------------------------------------------------------------
+
+class RequirementFalsified(AssertionError):
+    """A requirement's test failed: a violation was found and confirmed."""
+
+
+class SpecFile(pytest.File):
+    """A spec file named by ``falsify_specs``: one :class:`RequirementItem` per requirement."""
+
+    def collect(self):
+        from .spec import load_spec
+
+        try:
+            spec = load_spec(self.path)
+        except FalsifierError as exc:  # SpecError: every problem, each naming the file and field
+            raise self.CollectError(str(exc)) from None
+        for name in spec.requirement_names:
+            yield RequirementItem.from_parent(self, name=name, spec=spec, requirement=name)
+
+
+def check_requirement(request: pytest.FixtureRequest, falsify_out_dir: Path) -> None:
+    """The test function of every requirement item (so it gets pytest's fixtures, e.g. basetemp)."""
+    request.node.verify(falsify_out_dir)
+
+
+class RequirementItem(pytest.Function):
+    """One requirement of a spec as a test; a Function so that it can use session fixtures."""
+
+    def __init__(self, *, spec: Spec, requirement: str, **kwargs: Any) -> None:
+        super().__init__(callobj=check_requirement, **kwargs)
+        self.spec, self.requirement = spec, requirement
+        self.add_marker(MARKER)
+        for marker in spec.data.get("markers", ()):
+            self.add_marker(marker)
+
+    def verify(self, out_dir: Path) -> None:
+        """Search the requirement; fail with the counterexample when it is falsified."""
+        verdict = run_requirement(self.spec, self.requirement, out_dir,
+                                  max_simulations=self.config.getoption("falsify_budget"),
+                                  seed=self.config.getoption("falsify_seed"))
+        self.user_properties.extend(verdict.properties())
+        if verdict.falsified:
+            raise RequirementFalsified(verdict.failure_message())
+        self.add_report_section("call", MARKER, verdict.held_text())
+
+    def repr_failure(self, excinfo: pytest.ExceptionInfo[BaseException], style: Any = None) -> Any:
+        if isinstance(excinfo.value, (RequirementFalsified, FalsifierError)):
+            return str(excinfo.value)   # the verdict (or the error), not a traceback into the plugin
+        return super().repr_failure(excinfo, style)
+
+    def reportinfo(self) -> tuple[Path, int | None, str]:
+        return self.path, None, f"{self.spec.name}/{self.requirement}"

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import glob
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -279,5 +280,11 @@ class RequirementItem(pytest.Function):
             return str(excinfo.value)   # the verdict (or the error), not a traceback into the plugin
         return super().repr_failure(excinfo, style)
 
-    def reportinfo(self) -> tuple[Path, int | None, str]:
-        return self.path, None, f"{self.spec.name}/{self.requirement}"
+    def reportinfo(self) -> tuple[Path, int, str]:
+        return self.path, requirement_line(self.spec.text, self.requirement), f"{self.spec.name}/{self.requirement}"
+
+
+def requirement_line(text: str, requirement: str) -> int:
+    """The 0-based line of ``[requirements.NAME]`` in a spec's text (0 when it is written another way)."""
+    heading = re.compile(r"^\s*\[\s*requirements\s*\.\s*[\"']?" + re.escape(requirement) + r"[\"']?\s*\]")
+    return next((no for no, line in enumerate(text.splitlines()) if heading.match(line)), 0)

@@ -133,20 +133,26 @@ def test_bad_option_values_are_usage_errors(pytester):
 def test_markers_select_requirements(pytester, shipped_fmus):
     write(pytester, {"quick": linear_spec(shipped_fmus, "quick", "always (y1 < 1000000)"),
                      "long": linear_spec(shipped_fmus, "long", "always (y2 < 1000000)",
-                                         extra='markers = ["nightly"]')})
+                                         extra='markers = ["nightly"]'),
+                     "parked": linear_spec(shipped_fmus, "parked", "always (y1 < 1)", extra='markers = ["skip"]')})
     pytester.makepyfile(test_plain="def test_plain():\n    pass\n")
 
     def selected(*args: str) -> set[str]:
         result = run(pytester, "--collect-only", "-q", *args)
         return {ln for ln in result.stdout.lines if "::" in ln}
 
-    everything = {"requirements/quick.toml::bound", "requirements/long.toml::bound", "test_plain.py::test_plain"}
+    everything = {"requirements/quick.toml::bound", "requirements/long.toml::bound",
+                  "requirements/parked.toml::bound", "test_plain.py::test_plain"}
     assert selected() == everything
     assert selected("-m", "nightly") == {"requirements/long.toml::bound"}
-    assert selected("-m", "falsify and not nightly") == {"requirements/quick.toml::bound"}
+    assert selected("-m", "falsify and not nightly and not skip") == {"requirements/quick.toml::bound"}
     assert selected("-m", "not falsify") == {"test_plain.py::test_plain"}
     # the spec's own markers go through pytest's checks: registered, so --strict-markers accepts them
     assert selected("--strict-markers") == everything
+    # pytest's own markers work as well: a parked spec is skipped
+    result = run(pytester, "-m", "skip", "-rs")
+    result.assert_outcomes(skipped=1)
+    result.stdout.fnmatch_lines(["SKIPPED [[]1[]] requirements/parked.toml*: unconditional skip"])
 
 
 def test_xdist_runs_requirements_on_two_workers(pytester, shipped_fmus):

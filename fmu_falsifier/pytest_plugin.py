@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import glob
 import re
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -239,7 +240,7 @@ class RequirementFalsified(AssertionError):
 class SpecFile(pytest.File):
     """A spec file named by ``falsify_specs``: one :class:`RequirementItem` per requirement."""
 
-    def collect(self):
+    def collect(self) -> Iterator[RequirementItem]:
         from .spec import load_spec
 
         try:

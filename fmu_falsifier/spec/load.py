@@ -9,6 +9,7 @@ and ``[confirmation]``, ``[inputs.*]``, ``[initial]`` and ``[parameters]``, ``[r
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Iterable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -32,7 +33,7 @@ PARAMETERIZATIONS = ("grid", "hold", "linear", "pchip")
 SOLVERS = ("rk4", "cvode", "radau", "lsoda")
 
 TOP_KEYS = ("name", "description", "fmu", "horizon", "grid", "seed", "simulation", "confirmation",
-            "inputs", "initial", "parameters", "requirements", "search", "budget")
+            "inputs", "initial", "parameters", "requirements", "search", "budget", "markers")
 SIM_KEYS = ("solver", "rtol", "atol", "substeps")
 INPUT_KEYS = ("range", "nominal", "parameterization", "control_points", "varying_times", "min_step",
               "description")
@@ -79,6 +80,7 @@ def _validate(path: Path, text: str, data: dict[str, Any], system: Any, opener: 
     fixed, searched = _start_values(c, data, system)
     variables = tuple(system.variable_names) if system is not None else None
     requirements = _requirements(c, data, variables, horizon, grid)
+    markers = _markers(c, data)
     method, options = _search(c, data)
     max_sims, max_secs, max_lins = _budget(c, data)
     if c.problems:
@@ -89,7 +91,25 @@ def _validate(path: Path, text: str, data: dict[str, Any], system: Any, opener: 
                 requirements=tuple(requirements), simulation=simulation, confirmation=confirmation,
                 method=method, method_options=dict(options), max_simulations=_int(max_sims),
                 max_seconds=None if max_secs is None else float(max_secs), max_linearizations=_int(max_lins),
-                seed=seed, data=data, text=text, _system=system)
+                seed=seed, markers=markers, data=data, text=text, _system=system)
+
+
+MARKER_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+
+
+def _markers(c: Checker, data: dict[str, Any]) -> tuple[str, ...]:
+    """``markers = ["nightly", ...]``: pytest marker names for every requirement of the spec
+    (read by :mod:`fmu_falsifier.pytest_plugin`)."""
+    value = data.get("markers", [])
+    if not isinstance(value, list):
+        c.add("", "markers", f'expected an array of marker names such as ["nightly"], found {type_name(value)}',
+              value)
+        return ()
+    bad = [m for m in value if not (isinstance(m, str) and MARKER_NAME.match(m))]
+    for m in bad:
+        c.add("", "markers", "expected marker names (letters, digits, underscores; not starting with a digit), "
+              f"found {toml_text(m)}", value)
+    return () if bad else tuple(value)
 
 
 def _fmu(c: Checker, path: Path, data: dict[str, Any], system: Any, opener: Any,

@@ -78,6 +78,7 @@ class Spec:
     max_seconds: float | None
     max_linearizations: int | None
     seed: int | None
+    markers: tuple[str, ...]
     data: dict[str, Any] = field(repr=False)
     text: str = field(default="", repr=False)
     _system: Any = field(default=None, repr=False)

@@ -14,8 +14,13 @@ For every FMU the build
 5. zips everything into ``<Name>.fmu``.
 
 It is deterministic (same inputs -> byte-identical .fmu with the same gcc) and takes seconds.
-The model API (model.json keys, C functions, value-reference layout) is documented in
-fmus/runtime/model_api.h.  ``build_all(out_dir)`` is the entry point for tests.
+The model API (model.json keys, variable types and variabilities, event indicators, step
+events, the event hooks, C functions, value-reference layout) is documented in
+fmus/runtime/model_api.h.  ``build_all(out_dir)`` is the entry point for tests;
+``apply_variant(spec, overrides, where)`` applies one "variants" entry to a model.json dict.
+
+Models with events and every FMI 2.0 variable type: BouncingBall, Thermostat, Quantizer,
+DiscreteController, VanDerPol, Terminator, StepEvents (each with a CS-only variant <Name>CS).
 """
 
 import argparse

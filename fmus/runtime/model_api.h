@@ -35,6 +35,14 @@
  *   "parameters": [{"name": "V", "value": 3, "description": "..."}],
  *   "discrete_states": 1,                 number of discrete states z, or a list
  *                                         [{"name": "Pref", "description": ".."}]
+ *   "types": {"Law": ["P", "PI"]},        Enumeration types (TypeDefinitions),
+ *                                         items valued 1, 2, ...; C macros Law_P 1,
+ *                                         Law_PI 2
+ *   "event_indicators": 2,                number of event indicators, or a list of
+ *                                         their descriptions (model_event_indicators)
+ *   "step_events": false,                 true: model_step_event is asked at every
+ *                                         completed integrator step
+ *                                         (completedIntegratorStepNotNeeded=false)
  *   "sample_period": 0,                   > 0: model_update at t0 + k*period
  *   "time_events": [2.0],                 extra fixed event times (model_update
  *                                         is called there too)
@@ -56,6 +64,35 @@
  *                                         name), "check_finite",
  *                                         "settable_discrete_states", "description"
  *
+ * Variable types (inputs, outputs, parameters, discrete states).  Every entry
+ * may have
+ *   "type": "Real" (default) | "Integer" | "Boolean" | "Enumeration" | "String"
+ *   "declared_type": "Law"                Enumeration only: a name from "types"
+ *   "variability":                        inputs:  "continuous" (Real default) |
+ *                                                  "discrete" (the only one for
+ *                                                  Integer/Boolean/Enumeration)
+ *                                         outputs: the same ("discrete": changes
+ *                                                  only at events, e.g. from z)
+ *                                         parameters: "fixed" (default) | "tunable"
+ * States are always Real.  String is for parameters only ("value": "text",
+ * at most MODEL_STRING_CAPACITY - 1 bytes); the equations never see it, it is
+ * carried in the FMU state.  Every other value is a double in x/u/y/p/z: an
+ * Integer/Enumeration its value, a Boolean 0 or 1 (start values true/false or
+ * 0/1).  Integer inputs/parameters may have "min"/"max"; Integer, Boolean and
+ * Enumeration values outside their range (Boolean 0..1, Enumeration 1..n) are
+ * refused by fmi2SetInteger/fmi2SetBoolean with fmi2Error.  An output of a
+ * non-Real type must be computed from z (it may change only at events).
+ *
+ * Who may set what, when (fmi2Set*; anything else is fmi2Error + a log message):
+ *   state start values, fixed parameters, String parameters   before
+ *        fmi2ExitInitializationMode
+ *   tunable parameters             also in ME event mode and at CS communication
+ *                                  points
+ *   continuous Real inputs         any time (Instantiated .. StepComplete)
+ *   discrete inputs (all types)    not in ME continuous-time mode
+ *   discrete states                only with "settable_discrete_states", only
+ *                                  in ME event mode
+ *
  * =====================================================================
  * Generated header model_config.h (included below), for model and runtime
  * =====================================================================
@@ -65,7 +102,10 @@
  *    becomes '_'), e.g. x[X_P], u[U_Fs], y[Y_p], p[P_V], z[Z_Pref]
  *   MODEL_SAMPLE_PERIOD, MODEL_CS_STEP, MODEL_CAP_DIRECTIONAL, MODEL_CAP_FMUSTATE,
  *   MODEL_CAP_ME, MODEL_CAP_CS, MODEL_CHECK_FINITE, MODEL_SETTABLE_Z,
- *   MODEL_IDENTIFIER, MODEL_GUID
+ *   MODEL_IDENTIFIER, MODEL_GUID, MODEL_NEVENT (event indicators),
+ *   MODEL_STEP_EVENTS, MODEL_NS (String parameters), MODEL_STRING_CAPACITY,
+ *   S_<string parameter> (index into the FMU's strings), <Type>_<item>
+ *   (Enumeration item values)
  *
  * Generated header model_data.h (included below for model.c only)
  *   Every entry of "data" becomes C constants named <KEY>_<path>, where the
@@ -80,21 +120,63 @@
  *     true / false           -> static const int (1 / 0); strings are skipped.
  *
  * =====================================================================
- * Value references / variables in modelDescription.xml (all Real)
+ * Value references / variables in modelDescription.xml
  * =====================================================================
- *   vr are numbered consecutively in this order:
+ *   vr are numbered consecutively, unique across all types, in this order:
  *     states x (name as declared, causality local, or output if aliased),
  *     derivatives der(<state>), inputs, outputs (non-aliased ones),
- *     parameters (fixed, exact), discrete states (local, discrete, calculated).
- *   ScalarVariable index = vr + 1.
+ *     parameters (exact; fixed or tunable; all types but String),
+ *     discrete states (local, discrete, calculated), String parameters.
+ *   ScalarVariable index = vr + 1.  The element is <Real>, <Integer>,
+ *   <Boolean>, <Enumeration declaredType=...> or <String> by "type"; the
+ *   fmi2Get/Set family must match it (Enumeration: Integer), else fmi2Error.
  *   An output named like a state is that state's variable (causality output,
  *   initial exact, its own vr); its "dependencies" are the state itself.
  *   Other outputs: causality output, initial calculated.  Inputs: continuous.
  *   ModelStructure: Outputs and Derivatives list the declared "dependencies"
- *   ([] = none, omitted = all states and inputs).  InitialUnknowns (calculated
- *   outputs and all derivatives) additionally depend on every parameter, and
- *   with discrete states on every state and input (z is computed from them).
- *   Only Real variables exist; Integer/Boolean/String references are errors.
+ *   ([] = none, omitted = all states and all Real inputs).  InitialUnknowns
+ *   (calculated outputs and all derivatives) additionally depend on every
+ *   non-String parameter, and with discrete states on every state and input
+ *   (z is computed from them).
+ *   Directional derivatives: knowns are states and Real inputs, unknowns are
+ *   derivatives and Real outputs; a non-Real vr there is fmi2Error.
+ *
+ * =====================================================================
+ * Events
+ * =====================================================================
+ *   Time events: sample instants t0 + k*sample_period and "time_events"
+ *     (model_update runs there, once per instant), announced as nextEventTime.
+ *   State events: a sign change of an event indicator g[k]
+ *     (model_event_indicators) between two points of continuous time, with the
+ *     importers' rule: from > 0 to <= 0, or from < 0 to >= 0 (a start at
+ *     exactly 0 is no crossing).  ME: the importer finds it.  CS: fmi2DoStep
+ *     compares g at both ends of each internal RK4 step, bisects the step
+ *     length down to 1e-12 (1 + |t|) and steps to the first point past the
+ *     crossing; it also compares g at the end of the previous fmi2DoStep with
+ *     g at the start of this one (inputs set at the communication point).
+ *   Step events ("step_events": true): model_step_event at ME
+ *     fmi2CompletedIntegratorStep (enterEventMode) and after each CS internal
+ *     step.
+ *   At each event the event iteration runs: pass after pass until no pass
+ *     sets ev->again (at most 100; ME: one pass per fmi2NewDiscreteStates
+ *     call, newDiscreteStatesNeeded = again).  A pass = the discrete update of
+ *     the due time events (model_update; first pass only), then model_event,
+ *     which may reset x (ev->x_changed -> valuesOfContinuousStatesChanged),
+ *     change z and the nominals (ev->nominals_changed ->
+ *     nominalsOfContinuousStatesChanged) and ask to stop (ev->terminate ->
+ *     terminateSimulation; CS: fmi2DoStep returns fmi2Discard at the event,
+ *     fmi2GetBooleanStatus(fmi2Terminated) is true, fmi2LastSuccessfulTime is
+ *     the event time).  The same iteration runs once at the end of
+ *     initialisation (ev->initial = 1), after model_initialize and the initial
+ *     model_update.
+ *   model_event is also called where nothing happened (an ME importer may
+ *     enter event mode at any time; every time event runs it too), so it must
+ *     be idempotent: decide from the current values (e.g. "h <= 0 and v < 0"),
+ *     never from "an indicator fired".  A root finder may stop just short of
+ *     or exactly on a crossing; treat g == 0 as crossed, or break the tie with
+ *     the direction of motion (see fmus/Quantizer/model.c).
+ *   An input change at an instant whose model_update already ran re-runs that
+ *     update (fmu_redo_update, below); model_event is not re-run then.
  *
  * =====================================================================
  * Model functions (model.c)

@@ -331,7 +331,7 @@ Q = 0.25
 
 def _sine_input(stop=10.0):
     t = np.linspace(0.0, stop, 501)
-    return np.array(list(zip(t, 1.3 * np.sin(t))), dtype=[("time", float), ("u", float)])
+    return np.array(list(zip(t, 1.3 * np.sin(t), strict=True)), dtype=[("time", float), ("u", float)])
 
 
 @pytest.mark.parametrize("mode", ["ME", "Euler", "CS"])
@@ -429,21 +429,21 @@ def test_discrete_controller_me_and_cs_agree(fmu_path):
 
 
 def test_discrete_input_refused_in_continuous_time_mode(fmu_path):
+    setters = {"r": lambda f, vr: f.setReal([vr], [0.5]),
+               "gain_mode": lambda f, vr: f.setInteger([vr], [2]),
+               "enable": lambda f, vr: f.setBoolean([vr], [False])}
+    for name, setter in setters.items():
+        dc = Raw(fmu_path("DiscreteController"))
+        dc.start()  # now in continuous-time mode
+        with pytest.raises(FMICallException) as err:
+            setter(dc.fmu, dc.vr[name])
+        assert fmi_status(err.value) == fmi2Error
+        assert name in dc.messages[-1][1] and "ContinuousTimeMode" in dc.messages[-1][1]
+        dc.free()
     dc = Raw(fmu_path("DiscreteController"))
     dc.start()
-    f = dc.fmu
-    for call in (lambda: f.setReal([dc.vr["r"]], [0.5]),
-                 lambda: f.setInteger([dc.vr["gain_mode"]], [2]),
-                 lambda: f.setBoolean([dc.vr["enable"]], [False])):
-        with pytest.raises(FMICallException) as err:
-            call()
-        assert fmi_status(err.value) == fmi2Error
-        assert "variability" in dc.messages[-1][1] and "ContinuousTimeMode" in dc.messages[-1][1]
-        dc.free()
-        dc = Raw(fmu_path("DiscreteController"))
-        dc.start()
-        f = dc.fmu
-    f.setReal([dc.vr["d"]], [0.1])  # a continuous input is fine there
+    dc.fmu.setReal([dc.vr["d"]], [0.1])  # a continuous input is fine there
+    assert dc.real("d") == [0.1]
     dc.free()
 
 

@@ -150,20 +150,18 @@ fmi2Status fmu_eval(instance *in, const double *x_seed, const double *u_seed, do
             y[j] = meta_y_alias[j] >= 0 ? x[meta_y_alias[j]] : d_const(NAN);
         model_outputs(s->p, t, x, s->z, u, y);
     }
-#if MODEL_CHECK_FINITE
-    for (int i = 0; dx && i < MODEL_NX; i++)
+    for (int i = 0; MODEL_CHECK_FINITE && dx && i < MODEL_NX; i++)
         if (!isfinite(dx[i].v)) {
             fmu_log(in, fmi2Discard, "logStatusDiscard", "der(x[%d]) is not finite (%g) at t=%.17g",
                     i, dx[i].v, s->time);
             return fmi2Discard;
         }
-    for (int j = 0; y && j < MODEL_NY; j++)
+    for (int j = 0; MODEL_CHECK_FINITE && y && j < MODEL_NY; j++)
         if (!isfinite(y[j].v)) {
             fmu_log(in, fmi2Discard, "logStatusDiscard", "output y[%d] is not finite (%g) at t=%.17g",
                     j, y[j].v, s->time);
             return fmi2Discard;
         }
-#endif
     return ms == MODEL_WARNING ? fmi2Warning : fmi2OK;
 }
 

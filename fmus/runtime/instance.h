@@ -46,6 +46,20 @@ extern const int meta_y_alias[NYA];       /* output j IS state meta_y_alias[j], 
 extern const int meta_x_output[NXA];      /* state i IS output meta_x_output[i], or -1 */
 extern const int meta_n_time_events;
 extern const double meta_time_events[];   /* sorted ascending */
+/* per-FMU (per-variant) constants: the runtime and model.c objects are compiled
+   once per model folder and shared by its variants, which differ only here */
+extern const char meta_identifier[];
+extern const char meta_guid[];
+extern const int meta_cap_directional, meta_cap_fmustate, meta_cap_me, meta_cap_cs;
+extern const int meta_check_finite, meta_settable_z;
+#define MODEL_IDENTIFIER meta_identifier
+#define MODEL_GUID meta_guid
+#define MODEL_CAP_DIRECTIONAL meta_cap_directional
+#define MODEL_CAP_FMUSTATE meta_cap_fmustate
+#define MODEL_CAP_ME meta_cap_me
+#define MODEL_CAP_CS meta_cap_cs
+#define MODEL_CHECK_FINITE meta_check_finite
+#define MODEL_SETTABLE_Z meta_settable_z
 
 /* ---- instance ----------------------------------------------------------- */
 

@@ -100,12 +100,16 @@
  *   X_<state>, U_<input>, Y_<output>, P_<param>, Z_<discrete>   indices
  *   (names sanitised to C identifiers: every character outside [A-Za-z0-9_]
  *    becomes '_'), e.g. x[X_P], u[U_Fs], y[Y_p], p[P_V], z[Z_Pref]
- *   MODEL_SAMPLE_PERIOD, MODEL_CS_STEP, MODEL_CAP_DIRECTIONAL, MODEL_CAP_FMUSTATE,
- *   MODEL_CAP_ME, MODEL_CAP_CS, MODEL_CHECK_FINITE, MODEL_SETTABLE_Z,
- *   MODEL_IDENTIFIER, MODEL_GUID, MODEL_NEVENT (event indicators),
+ *   MODEL_SAMPLE_PERIOD, MODEL_CS_STEP, MODEL_NEVENT (event indicators),
  *   MODEL_STEP_EVENTS, MODEL_NS (String parameters), MODEL_STRING_CAPACITY,
  *   S_<string parameter> (index into the FMU's strings), <Type>_<item>
- *   (Enumeration item values)
+ *   (Enumeration item values).
+ *   The header is the same for every variant of a folder: model.c and the
+ *   runtime are compiled once per folder and linked with each variant's
+ *   model_meta.c, which holds what a variant may change (start values,
+ *   parameter values, GUID, identifier, capability flags, check_finite,
+ *   settable_discrete_states; in the runtime MODEL_IDENTIFIER, MODEL_GUID,
+ *   MODEL_CAP_*, MODEL_CHECK_FINITE, MODEL_SETTABLE_Z name those constants).
  *
  * Generated header model_data.h (included below for model.c only)
  *   Every entry of "data" becomes C constants named <KEY>_<path>, where the

@@ -191,6 +191,8 @@ def _check_type(folder: Path, kind: str, v: Var, enums: dict) -> None:
     where = f"{folder}/model.json: {kind} {v.name}"
     if v.vtype not in TYPES:
         raise BuildError(f"{where}: type {v.vtype!r}, expected one of {', '.join(TYPES)}")
+    if kind == "state" and v.vtype != "Real":
+        raise BuildError(f"{where}: type {v.vtype!r}: a state must be Real (continuous states are Real)")
     if v.vtype == "String" and kind != "param":
         raise BuildError(f"{where}: only parameters may be String")
     if v.vtype == "Enumeration":
@@ -267,9 +269,6 @@ def load_model(folder: Path, variant: str | None = None) -> Model:
         if v.text is None or len(v.text.encode()) >= STRING_CAPACITY:
             raise BuildError(f"{folder}: String parameter {v.name} needs a value shorter than "
                              f"{STRING_CAPACITY} bytes")
-    for v in states:
-        if v.vtype != "Real":
-            raise BuildError(f"{folder}: state {v.name} must be Real (continuous states are Real)")
     ev_spec = spec.get("event_indicators", 0)
     if isinstance(ev_spec, int):
         ev_spec = [f"indicator {i}" for i in range(ev_spec)]

@@ -766,3 +766,35 @@ def test_directional_derivatives_match_finite_differences(fmu_path, name):
         with pytest.raises(FMICallException):
             f.getDirectionalDerivative([typed[0].valueReference], knowns[:1], [1.0])
     inst.free()
+
+
+# ------------------------------------------------------------------------------------------------
+# model.json: bad type declarations are build errors that name the file and the variable
+# ------------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"inputs": [{"name": "u", "start": 0, "type": "Float"}]}, "inputs? u: type 'Float', expected one of"),
+    ({"inputs": [{"name": "u", "start": 1, "type": "Enumeration"}]}, "Enumeration needs declared_type"),
+    ({"inputs": [{"name": "u", "start": 1, "type": "Integer", "variability": "continuous"}]},
+     "variability 'continuous', expected one of discrete"),
+    ({"states": [{"name": "y", "start": 0, "type": "Integer"}]}, "state y: type 'Integer': a state must be Real"),
+    ({"types": {"Mode": []}}, "types.Mode: expected a non-empty list"),
+    ({"parameters": [{"name": "s", "type": "String", "value": "x" * 64}]}, "shorter than 64 bytes"),
+])
+def test_bad_type_declarations_are_build_errors(tmp_path, change, message):
+    import json
+    import re
+
+    spec = importlib.util.spec_from_file_location("fmus_build_errors", ROOT / "fmus" / "build.py")
+    build = importlib.util.module_from_spec(spec)
+    sys.modules.setdefault("fmus_build_errors", build)
+    spec.loader.exec_module(build)
+    folder = tmp_path / "Quantizer"
+    shutil.copytree(ROOT / "fmus" / "Quantizer", folder)
+    model = json.loads((folder / "model.json").read_text())
+    model.update(change)
+    (folder / "model.json").write_text(json.dumps(model))
+    with pytest.raises(build.BuildError) as err:
+        build.load_model(folder)
+    assert str(folder) in str(err.value) and re.search(message, str(err.value)), str(err.value)

@@ -30,7 +30,7 @@ static int check_vr(instance *in, const char *fname, fmi2ValueReference vr, int 
 {
     if (!fmu_vr_ok(in, fname, vr)) return -1;
     if (meta_vr_type[vr] != type) {
-        fmu_error(in, "%s: %s (vr %u) is a %s variable (use fmi2Get/Set%s)", fname, meta_vr_name[vr],
+        fmu_error(in, "%s: %s (vr %u) is of type %s (use fmi2Get/Set%s)", fname, meta_vr_name[vr],
                   (unsigned)vr, type_names[meta_vr_type[vr]], type_names[meta_vr_type[vr]]);
         return -1;
     }

@@ -231,6 +231,16 @@ def test_ball_me_and_cs_agree(fmu_path):
     assert np.median(np.abs(me["h"] - cs["h"])) <= 1e-3
 
 
+def test_cs_events_do_not_depend_on_the_communication_step(fmu_path):
+    """State events are located inside fmi2DoStep, so long steps give the same trajectory."""
+    ball = [sim(fmu_path("BouncingBall"), "CS", BALL, stop_time=4.0, output_interval=dt) for dt in (1e-3, 0.5)]
+    thermo = [sim(fmu_path("Thermostat"), "CS", THERMO, stop_time=20.0, output_interval=dt) for dt in (1e-3, 0.5)]
+    for fine, coarse in (ball, thermo):
+        common = np.isin(fine["time"], coarse["time"])
+        for c in coarse.dtype.names[1:]:
+            assert np.allclose(fine[c][common], coarse[c], rtol=0, atol=1e-9), c  # RK4 grids differ
+
+
 @pytest.mark.parametrize("kind", ["ME", "CS"])
 def test_ball_leaves_rest_when_the_force_exceeds_its_weight(fmu_path, kind):
     F = signal(F=[(0.0, 0.0), (3.0, 0.0), (3.0, 15.0), (4.0, 15.0)])

@@ -231,6 +231,16 @@ def test_ball_me_and_cs_agree(fmu_path):
     assert np.median(np.abs(me["h"] - cs["h"])) <= 1e-3
 
 
+def test_cs_events_do_not_depend_on_the_communication_step(fmu_path):
+    """State events are located inside fmi2DoStep, so long steps give the same trajectory."""
+    ball = [sim(fmu_path("BouncingBall"), "CS", BALL, stop_time=4.0, output_interval=dt) for dt in (1e-3, 0.5)]
+    thermo = [sim(fmu_path("Thermostat"), "CS", THERMO, stop_time=20.0, output_interval=dt) for dt in (1e-3, 0.5)]
+    for fine, coarse in (ball, thermo):
+        common = np.isin(fine["time"], coarse["time"])
+        for c in coarse.dtype.names[1:]:
+            assert np.allclose(fine[c][common], coarse[c], rtol=0, atol=1e-9), c  # RK4 grids differ
+
+
 @pytest.mark.parametrize("kind", ["ME", "CS"])
 def test_ball_leaves_rest_when_the_force_exceeds_its_weight(fmu_path, kind):
     F = signal(F=[(0.0, 0.0), (3.0, 0.0), (3.0, 15.0), (4.0, 15.0)])
@@ -331,7 +341,7 @@ Q = 0.25
 
 def _sine_input(stop=10.0):
     t = np.linspace(0.0, stop, 501)
-    return np.array(list(zip(t, 1.3 * np.sin(t))), dtype=[("time", float), ("u", float)])
+    return np.array(list(zip(t, 1.3 * np.sin(t), strict=True)), dtype=[("time", float), ("u", float)])
 
 
 @pytest.mark.parametrize("mode", ["ME", "Euler", "CS"])
@@ -429,21 +439,21 @@ def test_discrete_controller_me_and_cs_agree(fmu_path):
 
 
 def test_discrete_input_refused_in_continuous_time_mode(fmu_path):
+    setters = {"r": lambda f, vr: f.setReal([vr], [0.5]),
+               "gain_mode": lambda f, vr: f.setInteger([vr], [2]),
+               "enable": lambda f, vr: f.setBoolean([vr], [False])}
+    for name, setter in setters.items():
+        dc = Raw(fmu_path("DiscreteController"))
+        dc.start()  # now in continuous-time mode
+        with pytest.raises(FMICallException) as err:
+            setter(dc.fmu, dc.vr[name])
+        assert fmi_status(err.value) == fmi2Error
+        assert name in dc.messages[-1][1] and "ContinuousTimeMode" in dc.messages[-1][1]
+        dc.free()
     dc = Raw(fmu_path("DiscreteController"))
     dc.start()
-    f = dc.fmu
-    for call in (lambda: f.setReal([dc.vr["r"]], [0.5]),
-                 lambda: f.setInteger([dc.vr["gain_mode"]], [2]),
-                 lambda: f.setBoolean([dc.vr["enable"]], [False])):
-        with pytest.raises(FMICallException) as err:
-            call()
-        assert fmi_status(err.value) == fmi2Error
-        assert "variability" in dc.messages[-1][1] and "ContinuousTimeMode" in dc.messages[-1][1]
-        dc.free()
-        dc = Raw(fmu_path("DiscreteController"))
-        dc.start()
-        f = dc.fmu
-    f.setReal([dc.vr["d"]], [0.1])  # a continuous input is fine there
+    dc.fmu.setReal([dc.vr["d"]], [0.1])  # a continuous input is fine there
+    assert dc.real("d") == [0.1]
     dc.free()
 
 
@@ -766,3 +776,35 @@ def test_directional_derivatives_match_finite_differences(fmu_path, name):
         with pytest.raises(FMICallException):
             f.getDirectionalDerivative([typed[0].valueReference], knowns[:1], [1.0])
     inst.free()
+
+
+# ------------------------------------------------------------------------------------------------
+# model.json: bad type declarations are build errors that name the file and the variable
+# ------------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"inputs": [{"name": "u", "start": 0, "type": "Float"}]}, "inputs? u: type 'Float', expected one of"),
+    ({"inputs": [{"name": "u", "start": 1, "type": "Enumeration"}]}, "Enumeration needs declared_type"),
+    ({"inputs": [{"name": "u", "start": 1, "type": "Integer", "variability": "continuous"}]},
+     "variability 'continuous', expected one of discrete"),
+    ({"states": [{"name": "y", "start": 0, "type": "Integer"}]}, "state y: type 'Integer': a state must be Real"),
+    ({"types": {"Mode": []}}, "types.Mode: expected a non-empty list"),
+    ({"parameters": [{"name": "s", "type": "String", "value": "x" * 64}]}, "shorter than 64 bytes"),
+])
+def test_bad_type_declarations_are_build_errors(tmp_path, change, message):
+    import json
+    import re
+
+    spec = importlib.util.spec_from_file_location("fmus_build_errors", ROOT / "fmus" / "build.py")
+    build = importlib.util.module_from_spec(spec)
+    sys.modules.setdefault("fmus_build_errors", build)
+    spec.loader.exec_module(build)
+    folder = tmp_path / "Quantizer"
+    shutil.copytree(ROOT / "fmus" / "Quantizer", folder)
+    model = json.loads((folder / "model.json").read_text())
+    model.update(change)
+    (folder / "model.json").write_text(json.dumps(model))
+    with pytest.raises(build.BuildError) as err:
+        build.load_model(folder)
+    assert str(folder) in str(err.value) and re.search(message, str(err.value)), str(err.value)

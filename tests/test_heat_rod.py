@@ -71,10 +71,10 @@ def test_controller_imitates_the_saturated_p_law(generator):
     import json
 
     net = json.loads(generator.CONTROLLER_FILE.read_text())
-    e = np.linspace(-generator.E_SCALE, generator.E_SCALE, 1001)
+    e = np.linspace(-generator.E_SCALE, generator.E_SCALE, generator.FIT_POINTS)
     err = np.abs(generator.controller(net, e) - generator.imitated_law(e))
     assert err.max() < 0.03 * generator.U_MAX
-    assert err.max() == pytest.approx(net["fit"]["max_abs_error"], rel=0.05)
+    assert err.max() == pytest.approx(net["fit"]["max_abs_error"], rel=1e-9)
     assert net["fit"]["gain_at_zero"] == pytest.approx(generator.KP, rel=0.05)
 
 
@@ -154,7 +154,8 @@ def test_starts_at_rest_on_the_set_point_and_the_explicit_step_is_stable(rods, n
     trace = system.simulate({}, GRID)
     assert np.abs(trace.outputs[0] - 100.0).max() < 1e-9
     assert np.abs(trace.states - trace.states[:, :1]).max() < 1e-9
-    A = system.linearize(trace, times=[0.0]).A[0]
+    short = system.simulate({}, GRID[:3])
+    A = system.linearize(short, times=[0.0], method="directional").A[0]
     eig = np.linalg.eigvals(A)
     assert eig.real.max() < 0                                   # the closed loop is stable
     assert np.abs(eig).max() * 0.01 < 0.3 * RK4_STABILITY_LIMIT  # RK4 at 0.01 s, whatever n

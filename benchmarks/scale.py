@@ -12,8 +12,9 @@ process of its own that does only that (``resource.getrusage`` max RSS of the ch
 * ``gradient_s``: linearization + adjoint, i.e. the simulation with the Jacobians taken in the loop plus
   the backward pass, minus the plain simulation (what a gradient adds to the simulation a search
   has anyway); ``gradient_sims`` = ``gradient_s / simulate_s``;
-* ``peak_mb``: the peak memory of the child that computes one gradient (the child's baseline, the
-  interpreter with numpy and the open FMU, is the ``simulate`` row's ``peak_mb``);
+* ``peak_mb``: the peak memory (MiB) of the child that computes one gradient (the child's baseline, the
+  interpreter with numpy and the open FMU, is the ``simulate`` row's ``peak_mb``); ``estimate_mb`` and
+  ``stored_mb`` are the estimate below and its stored-Jacobian part;
 * ``jacobian_calls_per_point``: ``fmi2GetDirectionalDerivative`` calls per Jacobian: the number of
   column groups of the colouring (``FmuSystem.coloring``), or nx + nu without it (``--jacobians dense``);
 * ``fd_gradient_sims``: what a one-sided finite-difference gradient would cost: one simulation per free
@@ -22,7 +23,8 @@ process of its own that does only that (``resource.getrusage`` max RSS of the ch
 Times are CPU seconds of the child (BLAS limited to one thread: the machine is shared; wall seconds are in
 the JSON too). Before a child runs, its memory is estimated from today's storage (``estimate_bytes``: dense
 Jacobians, four per RK4 stage in ``discrete`` mode) and the working arrays of today's backward passes; a
-mode whose estimate exceeds the budget prints ``skipped: would need X GB``. ``--force`` runs it anyway
+mode whose estimate exceeds the budget (in GB of 10⁹ bytes) prints ``skipped: would need X GB``. At n = 100
+the estimates exceed the measured peaks (less the baseline) by 10 to 35 %. ``--force`` runs it anyway
 (e.g. once the sparse or recomputing adjoint of issue 15 lands and the estimate is out of date); every child
 runs under an address-space limit of the budget plus ``AS_MARGIN_GB``, so an underestimate fails with a
 MemoryError instead of exhausting the machine.
@@ -51,7 +53,7 @@ from fmu_falsifier import Candidate, FmuSystem, Problem, load_spec, robustness
 from fmu_falsifier.adjoint import gradient
 
 ROOT = Path(__file__).resolve().parent.parent
-GB = 1024 ** 3
+GB = 1e9
 AS_MARGIN_GB = 3.0          # interpreter, numpy/BLAS and the FMU map this much address space besides the data
 #: mode name -> (Problem.simulate's linearize, adjoint mode, Jacobian stride)
 MODES = {"discrete": ("stages", "discrete", 1), "continuous": ("grid", "continuous", 1),
@@ -74,16 +76,23 @@ class Sizes:
     substeps: int
 
 
-def estimate_bytes(mode: str, s: Sizes) -> int:
-    """Memory of one gradient in today's harness: the stored dense Jacobians and the backward pass's arrays."""
+def stored_bytes(mode: str, s: Sizes) -> int:
+    """The dense Jacobians today's harness keeps along the trajectory for one gradient."""
     _, _, stride = MODES[mode]
     block = (s.nx + s.ny) * (s.nx + s.nu) * 8
     steps = s.points - 1
-    square = steps * s.nx * s.nx * 8
     if mode == "discrete":
-        return steps * s.substeps * 4 * block + WORK_DISCRETE * square
-    stored = (steps // stride + 2) * block
-    return stored + s.points * block + WORK_CONTINUOUS * square
+        return steps * s.substeps * 4 * block       # four stage Jacobians per RK4 step
+    return (steps // stride + 2) * block
+
+
+def estimate_bytes(mode: str, s: Sizes) -> int:
+    """Memory of one gradient in today's harness: the stored Jacobians and the backward pass's arrays."""
+    square = (s.points - 1) * s.nx * s.nx * 8
+    if mode == "discrete":
+        return stored_bytes(mode, s) + WORK_DISCRETE * square
+    interpolated = s.points * (s.nx + s.ny) * (s.nx + s.nu) * 8   # the Jacobian at every grid point
+    return stored_bytes(mode, s) + interpolated + WORK_CONTINUOUS * square
 
 
 def heat_rod_problem(n: int, dense: bool) -> Problem:
@@ -192,9 +201,11 @@ def measure(n: int, modes: list[str], dense_options: list[bool], budget: int, fo
         for mode in modes:
             est = estimate_bytes(mode, sz)
             row = {**base, "mode": mode, "simulate_s": sim["simulate_s"], "gradient_s": None,
-                   "gradient_sims": None, "peak_mb": None, "estimate_mb": est / 2 ** 20}
+                   "gradient_sims": None, "peak_mb": None, "estimate_mb": est / 2 ** 20,
+                   "stored_mb": stored_bytes(mode, sz) / 2 ** 20}
             if est > budget and not force:
-                row["skipped"] = f"would need {est / GB:.1f} GB"
+                row["skipped"] = (f"would need {est / GB:.1f} GB (stored Jacobians "
+                                  f"{stored_bytes(mode, sz) / GB:.1f} GB)")
             else:
                 res = run_child({"n": n, "dense": dense, "mode": mode, "repeat": repeat}, limit, timeout)
                 if "error" in res:

@@ -124,7 +124,7 @@ def test_simulation_agrees_with_fmpy(rods, n):
         theirs = np.interp(GRID, ref["time"], ref[name])
         mine = ours.outputs[ours.output_names.index(name)]
         scale = 1.0 if name == "T_sensor" else 80.0      # K, and K/s per K of sensor error
-        assert np.abs(mine - theirs).max() < 2e-3 * scale, name
+        assert np.abs(mine - theirs).max() < 1e-5 * scale, name   # measured: 6e-7 K, 5e-5 K/s
     # the ringing is real: the square wave moves the sensor by about a kelvin
     assert np.abs(ours.outputs[0] - 100.0).max() > 0.5
     system.close()

@@ -28,7 +28,6 @@ guard its top level with ``if __name__ == "__main__":``. Calls are serialized (o
 
 from __future__ import annotations
 
-import contextlib
 import importlib
 import importlib.machinery
 import multiprocessing
@@ -36,21 +35,20 @@ import multiprocessing.connection
 import os
 import pickle
 import shutil
-import signal
-import sys
 import tempfile
 import threading
 import time
 import traceback
 import warnings
 import weakref
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ..errors import FmuError
+from ..supervisor import ExitStatus, ProcessLost, Supervised, prepare_child
 from .protocol import VariableNames
 
 #: Default time budget of one call (simulate, linearize, ...), in seconds.
@@ -60,7 +58,6 @@ DEFAULT_START_TIMEOUT = 120.0
 #: The ``FmuSystem`` methods a worker serves (``simulate_sampled``: :mod:`fmu_falsifier.fmu.sampled`).
 METHODS = ("simulate", "linearize", "input_matrix", "simulate_sampled")
 _STOP_GRACE = 5.0        # seconds a worker gets to close its FMU before it is killed
-_WATCH_INTERVAL = 1.0    # how often a worker checks that its parent is still alive
 
 
 class WorkerLost(FmuError):
@@ -125,19 +122,6 @@ def _unpack_exception(packed: tuple, fmu: str) -> BaseException:
     return exc
 
 
-def _watch_parent() -> None:
-    """Exit when the parent process is gone (even while the FMU hangs: ctypes releases the GIL)."""
-    parent = os.getppid()
-
-    def watch() -> None:
-        while True:
-            time.sleep(_WATCH_INTERVAL)
-            if os.getppid() != parent:
-                os._exit(3)
-
-    threading.Thread(target=watch, name="fmu-falsifier-parent-watch", daemon=True).start()
-
-
 def _snapshot(system: Any) -> dict[str, Any]:
     """What the parent serves locally: names, variables, structure, capabilities, ..."""
     info = {k: getattr(system, k) for k in ("name", "sha256", "interface", "variables", "structure",
@@ -154,9 +138,8 @@ def _snapshot(system: Any) -> dict[str, Any]:
 def _serve(conn: multiprocessing.connection.Connection, path: str, options: dict[str, Any],
            tmpdir: str) -> None:
     """The worker's main loop: open the FMU, then answer ``(id, method, args, kwargs)`` messages."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)   # the parent decides when we stop
+    prepare_child()                                # SIGINT is the parent's; exit when orphaned
     tempfile.tempdir = tmpdir                      # the FMU is extracted here; the parent removes it
-    _watch_parent()
     try:
         from .system import FmuSystem
         system = FmuSystem(path, **options)
@@ -200,152 +183,56 @@ def _serve(conn: multiprocessing.connection.Connection, path: str, options: dict
 # The parent's handle on one worker
 # -------------------------------------------------------------------------------------------------
 
-class _Lost(Exception):
-    """The worker is gone (``reason`` "signal", "exit", "timeout") — internal to this module."""
-
-    def __init__(self, reason: str, exitcode: int | None = None) -> None:
-        super().__init__(reason)
-        self.reason, self.exitcode = reason, exitcode
-
-
-def _stop_process(process: Any, conn: Any, tmpdir: str, graceful: bool) -> None:
+def _stop_worker(child: Supervised, tmpdir: str, graceful: bool) -> None:
     """End a worker (politely first when ``graceful``) and remove its temporary folder."""
-    try:
-        if process.is_alive() and graceful:
-            try:
-                conn.send(None)
-            except (OSError, ValueError):
-                pass
-            process.join(_STOP_GRACE)
-        if process.is_alive():
-            process.kill()
-        process.join(_STOP_GRACE)
-    except (OSError, ValueError, AssertionError):
-        pass
-    try:
-        conn.close()
-    except OSError:
-        pass
+    child.stop(graceful, grace=_STOP_GRACE)
     shutil.rmtree(tmpdir, ignore_errors=True)
 
 
-_START_LOCK = threading.Lock()
-
-
-@contextlib.contextmanager
-def _main_not_rerun() -> Iterator[None]:
-    """Keep a "spawn"/"forkserver" child from re-running the parent's main module.
-
-    ``multiprocessing`` re-imports the parent's ``__main__`` in every child so that functions
-    defined there unpickle; our worker's target and arguments never refer to it, and re-running it
-    would re-run a user's unguarded script. A child told that the main module is named
-    ``"__main__"`` leaves it alone (``multiprocessing.spawn._fixup_main_from_name``).
-    """
-    main = sys.modules.get("__main__")
-    if main is None:
-        yield
-        return
-    missing = object()
-    saved = main.__dict__.get("__spec__", missing)
-    main.__spec__ = importlib.machinery.ModuleSpec("__main__", None)
-    try:
-        yield
-    finally:
-        if saved is missing:
-            del main.__spec__
-        else:
-            main.__spec__ = saved
-
-
-def _start_process(ctx: Any, target: Any, args: tuple) -> Any:
-    """Start a daemonic child, also from a daemonic process (e.g. a campaign worker).
-
-    ``multiprocessing`` refuses children of daemonic processes so that they cannot outlive them;
-    our workers cannot: they exit when their pipe closes or their parent changes (``_watch_parent``).
-    """
-    process = ctx.Process(target=target, args=args, daemon=True, name="fmu-falsifier-isolated")
-    config = getattr(multiprocessing.current_process(), "_config", {})
-    with _START_LOCK, _main_not_rerun():
-        daemonic = config.get("daemon", False)
-        if daemonic:
-            config["daemon"] = False
-        try:
-            process.start()
-        finally:
-            if daemonic:
-                config["daemon"] = True
-    return process
-
-
 class _Worker:
-    """One worker process, its pipe and its temporary folder."""
+    """One supervised worker process (:class:`~fmu_falsifier.supervisor.Supervised`) and its temporary folder."""
 
     def __init__(self, ctx: Any, path: Path, options: dict[str, Any]) -> None:
         self.tmpdir = tempfile.mkdtemp(prefix="fmu-falsifier-worker-")
-        self.conn, child = ctx.Pipe(duplex=True)
         try:
-            self.process = _start_process(ctx, _serve, (child, str(path), options, self.tmpdir))
+            # the worker's target and messages never refer to the parent's __main__: a user's
+            # unguarded script is not re-run in it
+            self.child = Supervised(_serve, (str(path), options, self.tmpdir), context=ctx,
+                                    name="fmu-falsifier-isolated", rerun_main=False)
         except BaseException:
-            self.conn.close()
             shutil.rmtree(self.tmpdir, ignore_errors=True)
             raise
-        finally:
-            child.close()
         self.info: dict[str, Any] | None = None
         self.calls = 0
-        self._finalizer = weakref.finalize(self, _stop_process, self.process, self.conn, self.tmpdir, False)
+        self._finalizer = weakref.finalize(self, _stop_worker, self.child, self.tmpdir, False)
 
     @property
     def pid(self) -> int | None:
-        return self.process.pid
+        return self.child.pid
 
     def receive(self, call_id: int, timeout: float | None) -> tuple:
-        """The reply to call ``call_id``; raises :class:`_Lost` when the worker dies or times out."""
+        """The reply to call ``call_id``; raises :class:`ProcessLost` when the worker dies or times out."""
         deadline = None if timeout is None else time.monotonic() + timeout
         while True:
             remaining = None if deadline is None else max(0.0, deadline - time.monotonic())
-            ready = multiprocessing.connection.wait([self.conn, self.process.sentinel], remaining)
-            if not ready:
-                raise _Lost("timeout")
-            if self.conn in ready or self.conn.poll(0):
-                try:
-                    msg = self.conn.recv()
-                except (EOFError, OSError):
-                    raise self._death() from None
-                if msg[1] == call_id:
-                    return msg
-                continue  # a stale reply of an abandoned call: not ours
-            raise self._death()
-
-    def _death(self) -> _Lost:
-        self.process.join(_STOP_GRACE)
-        code = self.process.exitcode
-        return _Lost("signal" if code is not None and code < 0 else "exit", code)
+            msg = self.child.receive(remaining)
+            if msg[1] == call_id:
+                return msg
+            # else: a stale reply of an abandoned call, not ours
 
     def request(self, call_id: int, method: str, args: tuple, kwargs: dict[str, Any],
                 timeout: float | None) -> tuple:
-        try:
-            self.conn.send((call_id, method, args, kwargs))
-        except (BrokenPipeError, ConnectionResetError, EOFError):
-            raise self._death() from None
+        self.child.send((call_id, method, args, kwargs))
         self.calls += 1
         return self.receive(call_id, timeout)
 
     def stop(self, graceful: bool = True) -> None:
         self._finalizer.detach()
-        _stop_process(self.process, self.conn, self.tmpdir, graceful)
+        _stop_worker(self.child, self.tmpdir, graceful)
 
 
-def _signal_text(exitcode: int | None) -> tuple[str | None, str]:
-    """``("SIGSEGV", "signal SIGSEGV (Segmentation fault)")`` for exit code -11."""
-    if exitcode is None or exitcode >= 0:
-        return None, f"exit status {exitcode}"
-    try:
-        name = signal.Signals(-exitcode).name
-    except ValueError:
-        return f"signal {-exitcode}", f"signal {-exitcode}"
-    desc = signal.strsignal(-exitcode) if hasattr(signal, "strsignal") else None
-    return name, f"signal {name}" + (f" ({desc})" if desc else "")
+def _exit_status(lost: ProcessLost) -> ExitStatus:
+    return lost.status if lost.status is not None else ExitStatus(None)
 
 
 # -------------------------------------------------------------------------------------------------
@@ -471,7 +358,7 @@ class IsolatedSystem(VariableNames):
             self._ids += 1
             try:
                 kind, _, payload, notes = worker.request(self._ids, method, args, kwargs, self.timeout)
-            except _Lost as lost:
+            except ProcessLost as lost:
                 raise self._lost(worker, lost, f"{method}()") from None
             except BaseException:
                 # interrupted while the worker is busy (Ctrl-C, ...): its state is unknown, replace it
@@ -490,17 +377,17 @@ class IsolatedSystem(VariableNames):
         """Wait for a worker to open the FMU; its opening error is raised here."""
         try:
             kind, _, payload, _ = worker.receive(0, self.start_timeout)
-        except _Lost as lost:
+        except ProcessLost as lost:
             worker.stop(graceful=False)
             if lost.reason == "timeout":
                 self.timeouts += 1
                 what = f"did not open the FMU within the start-up budget of {self.start_timeout:g} s"
             else:
                 self.crashes += 1
-                what = f"died with {_signal_text(lost.exitcode)[1]} while opening the FMU"
+                what = f"died with {_exit_status(lost).long()} while opening the FMU"
             raise WorkerLost(f"{self.path}: the isolated worker process {what}", fmu=self.name,
-                             reason=lost.reason, signal=_signal_text(lost.exitcode)[0],
-                             exitcode=lost.exitcode, budget=self.start_timeout) from None
+                             reason=lost.reason, signal=_exit_status(lost).signal,
+                             exitcode=_exit_status(lost).code, budget=self.start_timeout) from None
         except BaseException:
             worker.stop(graceful=False)
             raise
@@ -528,7 +415,7 @@ class IsolatedSystem(VariableNames):
         self.restarts += 1
         self._worker = None if self._closed else _Worker(self._ctx, self.path, self.options)
 
-    def _lost(self, worker: _Worker, lost: _Lost, call: str) -> WorkerLost:
+    def _lost(self, worker: _Worker, lost: ProcessLost, call: str) -> WorkerLost:
         budget = "no time budget" if self.timeout is None else f"time budget {self.timeout:g} s per call"
         if lost.reason == "timeout":
             self.timeouts += 1
@@ -538,11 +425,11 @@ class IsolatedSystem(VariableNames):
                        f"and restarted")
         else:
             self.crashes += 1
-            sig, text = _signal_text(lost.exitcode)
+            sig, text = _exit_status(lost).signal, _exit_status(lost).long()
             message = (f"the FMU crashed the isolated worker process with {text} during {call}; "
                        f"the worker was restarted ({budget})")
         self._replace(worker)
-        return WorkerLost(message, fmu=self.name, reason=lost.reason, signal=sig, exitcode=lost.exitcode,
+        return WorkerLost(message, fmu=self.name, reason=lost.reason, signal=sig, exitcode=_exit_status(lost).code,
                           budget=self.timeout)
 
     @staticmethod

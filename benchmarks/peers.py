@@ -105,7 +105,7 @@ def staliro_run(problem: Any, optimizer_name: str, budget: int, seed: int,
     best, cand = state["best"], state["best_cand"]
     confirmed = None
     if cand is not None and best < 0:
-        tight = problem.evaluate(cand, options=problem.confirm_options)
+        tight = problem.evaluate(cand, options=problem.confirmation_settings()[0])
         confirmed = tight.value if not tight.failed else None
     falsified = confirmed is not None and confirmed < 0
     return {"status": "ok", "error": None, "falsified": bool(falsified),

@@ -14,7 +14,7 @@ Numerical failure is a result, not an exception: the search goes on.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -53,15 +53,50 @@ class Requirement:
 @dataclass(frozen=True)
 class SimulationOptions:
     """How candidates are simulated: ``rk4`` (fixed step on the grid, exact discrete adjoint)
-    or an adaptive solver with tolerances (``cvode``, ``radau``, ``lsoda``)."""
+    or an adaptive solver with tolerances (``cvode``, ``radau``, ``lsoda``).
+
+    ``step`` (seconds, optional): the RK4 step (it sets ``substeps`` per grid interval) or, for a
+    co-simulation FMU, the communication step (the grid interval cut into equal pieces); a
+    co-simulation FMU ignores ``solver``, ``rtol`` and ``atol`` (it integrates itself)."""
 
     solver: str = "rk4"
     rtol: float = 1e-6
     atol: float = 1e-8
     substeps: int = 1
+    step: float | None = None
 
 
 TIGHT = SimulationOptions(solver="cvode", rtol=1e-12, atol=1e-14)
+#: How much finer than the search's the default confirmation of a co-simulation FMU steps.
+CS_REFINEMENT = 10
+
+
+def pieces(options: SimulationOptions, grid: float) -> int:
+    """Into how many equal steps ``options`` cut one grid interval (``step``, else ``substeps``)."""
+    if options.step is None:
+        return max(1, int(options.substeps))
+    return max(1, int(round(grid / options.step)))
+
+
+def setting_document(options: SimulationOptions, interface: str, grid: float) -> dict[str, Any]:
+    """What a setting really does with this FMU: ``{solver, rtol, atol, step}`` (JSON-ready).
+
+    A co-simulation FMU integrates itself: the solver is ``"co-simulation"``, the tolerances are
+    ``None`` and ``step`` is the communication step; an adaptive solver's ``step`` is ``None``."""
+    h = grid / pieces(options, grid)
+    if interface == "cs":
+        return {"solver": "co-simulation", "rtol": None, "atol": None, "step": h}
+    if options.solver == "rk4":
+        return {"solver": "rk4", "rtol": None, "atol": None, "step": h}
+    return {"solver": options.solver, "rtol": options.rtol, "atol": options.atol, "step": None}
+
+
+def _subsample(trace: Trace, m: int) -> Trace:
+    """The samples of a trace on a grid refined ``m`` times, back on the coarse grid."""
+    return Trace(times=trace.times[::m], states=trace.states[:, ::m], outputs=trace.outputs[:, ::m],
+                 inputs=trace.inputs[:, ::m], state_names=trace.state_names, output_names=trace.output_names,
+                 input_names=trace.input_names, info=trace.info, events=trace.events,
+                 termination=trace.termination)
 
 
 @dataclass(eq=False)
@@ -76,6 +111,8 @@ class Evaluation:
     index: int = 0
     confirmed: bool | None = None
     confirmed_value: float | None = None
+    #: one entry per confirmation setting: ``{solver, rtol, atol, step, robustness, holds, note}``
+    confirmations: list[dict[str, Any]] | None = None
 
     @property
     def failed(self) -> bool:
@@ -96,8 +133,13 @@ class Problem:
     initial: InitialSpace = field(default_factory=InitialSpace)
     fixed_start: dict[str, float] = field(default_factory=dict)
     options: SimulationOptions = field(default_factory=SimulationOptions)
-    confirm_options: SimulationOptions = TIGHT
+    #: the confirmation ensemble (one setting or several; the first is the primary one);
+    #: ``None``: the FMU's default (:meth:`confirmation_settings`)
+    confirm_options: SimulationOptions | tuple[SimulationOptions, ...] | None = None
     name: str = ""
+    #: solver-robust search: a candidate's score is its worst (largest) robustness over the
+    #: search's setting and every confirmation setting
+    robust: bool = False
 
     def __post_init__(self) -> None:
         names = set(self.system.variable_names)
@@ -112,6 +154,27 @@ class Problem:
     @property
     def times(self) -> np.ndarray:
         return self.inputs.times
+
+    @property
+    def interface(self) -> str:
+        """``"me"`` or ``"cs"``: how the system is simulated."""
+        return str(getattr(self.system, "interface", "me"))
+
+    def confirmation_settings(self) -> tuple[SimulationOptions, ...]:
+        """The confirmation ensemble, defaults resolved: a model-exchange FMU is confirmed by CVode
+        at rtol 1e-12, a co-simulation-only one at a communication step 10x finer than the search's
+        (also every setting of a co-simulation FMU that names no ``step``)."""
+        opts = self.confirm_options
+        settings = (TIGHT,) if opts is None else (opts,) if isinstance(opts, SimulationOptions) else tuple(opts)
+        if self.interface == "cs":  # the FMU integrates itself: only the communication step can change
+            grid = float(self.times[1] - self.times[0])
+            finer = grid / (pieces(self.options, grid) * CS_REFINEMENT)
+            settings = tuple(s if s.step is not None else replace(s, step=finer) for s in settings)
+        return settings
+
+    def setting_document(self, options: SimulationOptions) -> dict[str, Any]:
+        """``{solver, rtol, atol, step}`` of a setting as it applies to this FMU."""
+        return setting_document(options, self.interface, float(self.times[1] - self.times[0]))
 
     def nominal(self) -> Candidate:
         return Candidate(self.initial.nominal(), self.inputs.nominal(), origin="nominal")
@@ -134,11 +197,22 @@ class Problem:
                                     self.times, start=self.start_values(candidate), substeps=opts.substeps,
                                     initial_states=self.initial.names)
         n = len(self.times)
+        m = pieces(opts, float(self.times[1] - self.times[0]))
+        if self.interface == "cs" and m > 1:  # a finer communication step: the grid refined m times
+            if linearize is not None:
+                raise FalsifierError("co-simulation FMUs cannot be linearized along a trajectory")
+            fine = np.append((self.times[:-1, None] + np.diff(self.times)[:, None] * np.arange(m) / m).ravel(),
+                             self.times[-1])
+            w = np.repeat(candidate.w, m, axis=1)[:, : len(fine)]
+            w[:, -1] = candidate.w[:, -1]
+            tr = self.system.simulate(dict(zip(self.inputs.names, w, strict=True)), fine,
+                                      start=self.start_values(candidate))
+            return _subsample(tr, m)
         grid = np.unique(np.append(np.arange(0, n, max(1, int(stride))), n - 1))
         return self.system.simulate(
             dict(zip(self.inputs.names, candidate.w, strict=True)), self.times,
             start=self.start_values(candidate), solver=opts.solver, rtol=opts.rtol, atol=opts.atol,
-            substeps=opts.substeps, record_stages=linearize == "stages",
+            substeps=m if opts.solver == "rk4" else opts.substeps, record_stages=linearize == "stages",
             jacobians_at=None if linearize is None else (grid if linearize == "grid" else [n - 1]))
 
     def evaluate(self, candidate: Candidate, options: SimulationOptions | None = None,
@@ -157,6 +231,38 @@ class Problem:
         if math.isnan(rob.value):
             return Evaluation(candidate, math.nan, trace=trace, error="the robustness is NaN")
         return Evaluation(candidate, float(rob.value), robustness=rob, trace=trace)
+
+    def confirm(self, ev: Evaluation) -> tuple[list[dict[str, Any]], int]:
+        """Re-simulate an evaluated candidate under every confirmation setting.
+
+        Returns one entry per setting, ``{solver, rtol, atol, step, robustness, holds, note}``
+        (``holds``: the robustness is negative there; ``None`` when the setting could not confirm:
+        it is the search's own setting, its simulation failed, or it repeated the search's trace
+        bit for bit), and how many simulations that took."""
+        entries: list[dict[str, Any]] = []
+        runs = 0
+        search = self.setting_document(self.options)
+        for options in self.confirmation_settings():
+            doc: dict[str, Any] = {**self.setting_document(options), "robustness": None, "holds": None,
+                                   "note": None}
+            entries.append(doc)
+            if doc == {**search, "robustness": None, "holds": None, "note": None}:
+                doc["note"] = "the search's own setting: it cannot differ from the search, not a confirmation"
+                continue
+            other = self.evaluate(ev.candidate, options=options)
+            runs += 1
+            if other.failed:
+                doc["note"] = f"the simulation failed: {other.error}"
+            elif ev.trace is not None and other.trace is not None and \
+                    other.trace.outputs.shape == ev.trace.outputs.shape and \
+                    np.array_equal(other.trace.outputs, ev.trace.outputs) and \
+                    np.array_equal(other.trace.states, ev.trace.states, equal_nan=True):
+                doc["robustness"] = other.value
+                doc["note"] = "repeats the search's simulation bit for bit: not a confirmation"
+            else:
+                doc["robustness"] = other.value
+                doc["holds"] = other.value < 0
+        return entries, runs
 
     def describe(self) -> dict[str, Any]:
         return {"name": self.name, "requirement": self.requirement.text,

@@ -138,15 +138,43 @@ def robustness_document(rob: Any) -> dict[str, Any]:
 
 
 def _unconfirmed(result: Result) -> list[dict[str, Any]]:
-    """The negatives that the re-simulation at tight tolerance did not confirm."""
-    return [{"index": e.index, "value": json_float(e.value), "confirmed_value": json_float(e.confirmed_value)}
+    """The negatives that the re-simulation under the primary confirmation setting did not confirm."""
+    return [{"index": e.index, "value": json_float(e.value), "confirmed_value": json_float(e.confirmed_value),
+             "confirmations": e.confirmations or []}
             for e in result.unconfirmed]
+
+
+def setting_label(entry: dict[str, Any]) -> str:
+    """``cvode rtol=1e-12 atol=1e-14``, ``rk4 step=0.001``, ``co-simulation step=0.001``."""
+    return " ".join([str(entry["solver"])] + [f"{k}={entry[k]:g}" for k in ("rtol", "atol", "step")
+                                               if entry.get(k) is not None])
+
+
+def confirmation_text(confirmations: list[dict[str, Any]]) -> str:
+    """The verdict line's word on the confirmation: which setting(s) ran, where the counterexample
+    holds, ``robust`` when it holds under all, ``not confirmed`` when the primary setting could not
+    (or did not) confirm it. Empty when nothing was re-simulated."""
+    if not confirmations:
+        return ""
+    def one(e: dict[str, Any]) -> str:
+        rob = "" if e.get("robustness") is None else f"{e['robustness']:.6g}"
+        if e.get("holds") is None:
+            return f"{setting_label(e)}: {rob + ' ' if rob else ''}not confirmed ({e.get('note')})"
+        return f"{setting_label(e)}: {rob} ({'holds' if e['holds'] else 'does not hold'})"
+    if len(confirmations) == 1:
+        return "confirmation=" + one(confirmations[0])
+    held = [setting_label(e) for e in confirmations if e.get("holds")]
+    primary = confirmations[0]
+    head = ("robust (holds under all settings)" if len(held) == len(confirmations)
+            else "confirmed" if primary.get("holds") else "not confirmed")
+    where = f"holds under {', '.join(held)}" if held else "holds under none"
+    return f"confirmations={head}; {where}; " + "; ".join(one(e) for e in confirmations)
 
 
 #: The keys of :func:`run_document` taken from :meth:`Result.summary <fmu_falsifier.search.base.Result.summary>`.
 RUN_SUMMARY_KEYS = ("falsified", "robustness", "critical_time", "critical_predicate", "simulations",
                     "failed_simulations", "linearizations", "wall_seconds", "stop_reason",
-                    "confirmed_robustness")
+                    "confirmed_robustness", "confirmations")
 
 
 def run_document(result: Result, *, spec: str | Path, requirement: str, seed: int | None,

@@ -94,7 +94,7 @@ def test_problem_and_strategy_from_spec(tmp_path):
     assert problem.inputs.names == ("Fs",) and problem.initial.names == ("x2",)
     assert problem.fixed_start == {"x1": 0.5}
     assert problem.requirement.text == "always[30,35] (p >= 87 and p <= 87.5)"
-    assert problem.confirm_options.solver == "cvode"
+    assert problem.confirmation_settings()[0].solver == "cvode"
     strategy = spec.strategy()
     assert "sa" in strategy.name
     opts = spec.strategy_options("ur")

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ..errors import FalsifierError
-from ..report import CaseOutcome, inline_counterexample, run_document, write_artifacts, write_junit
+from ..report import CaseOutcome, confirmation_text, inline_counterexample, run_document, write_artifacts, write_junit
 from .arguments import add_search_options
 from .output import EXIT_ERROR, EXIT_FALSIFIED, EXIT_OK, PROG, note, print_json, progress_bar, report_error, stdout
 
@@ -87,6 +87,8 @@ def verdict_line(doc: dict[str, Any]) -> str:
         parts.append(f"robustness={rob:.6g}")
     if doc.get("confirmed_robustness") is not None:
         parts.append(f"confirmed={doc['confirmed_robustness']:.6g}")
+    if doc.get("confirmations"):  # which confirmation(s) ran and where the counterexample holds
+        parts.append(confirmation_text(doc["confirmations"]))
     if doc.get("critical_time") is not None:
         parts.append(f"critical_time={doc['critical_time']:g}")
     parts.append(f"simulations={doc['simulations']}")

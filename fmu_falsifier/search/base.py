@@ -6,7 +6,10 @@ A strategy asks the context to evaluate candidates; the context counts every sim
 confirms a negative robustness by a re-simulation at tight tolerance, and ends the search by
 raising :class:`~fmu_falsifier.errors.Falsified` or :class:`~fmu_falsifier.errors.BudgetExhausted`
 — which the driver catches. So every strategy respects the budget and stops at the first
-confirmed falsification without code of its own for it.
+confirmed falsification without code of its own for it. The confirmation is an ensemble of
+settings (:meth:`Problem.confirm <fmu_falsifier.problem.Problem.confirm>`): a counterexample counts
+when it holds under the first; with ``problem.robust`` every candidate is scored by its worst
+(largest) robustness over the search's setting and the ensemble.
 
 Samplers (uniform random, simulated annealing, CMA-ES, ...) implement the :class:`Sampler`
 ask/tell protocol so that hybrids can interleave them with the local search.
@@ -66,6 +69,8 @@ class SearchContext:
         self.counters.check()
         ev = self.problem.evaluate(candidate, linearize=linearize, stride=stride)
         self.counters.simulations += 1
+        if self.problem.robust and not ev.failed:
+            self._worst_over_ensemble(ev)
         if linearize is not None:
             self.counters.linearizations += 1
         ev.index = self.counters.simulations
@@ -82,16 +87,34 @@ class SearchContext:
             self._confirm(ev)
         return ev
 
+    def _worst_over_ensemble(self, ev: Evaluation) -> None:
+        """Solver-robust search: the score becomes the worst robustness for the falsifier, the
+        largest over the search's setting and every confirmation setting (each a simulation, counted
+        as one), so a negative score is negative under every setting."""
+        entries, runs = self.problem.confirm(ev)
+        self.counters.simulations += runs
+        ev.confirmations = entries
+        failed = [e["note"] for e in entries if e["robustness"] is None and e["note"].startswith("the simulation")]
+        if failed:
+            ev.value, ev.error = math.nan, failed[0]
+            return
+        ev.value = max([ev.value, *(e["robustness"] for e in entries if e["robustness"] is not None)])
+
     def _confirm(self, ev: Evaluation) -> None:
+        """A negative robustness counts when its primary (first) confirmation setting holds too;
+        every setting of the ensemble is simulated (counted as confirmations) and reported."""
         if not self.confirm:
             ev.confirmed = True
             ev.confirmed_value = ev.value
+            ev.confirmations = []
             self.falsification = ev
             raise Falsified()
-        tight = self.problem.evaluate(ev.candidate, options=self.problem.confirm_options)
-        self.counters.confirmations += 1
-        ev.confirmed_value = tight.value
-        ev.confirmed = (not tight.failed) and tight.value < 0
+        if ev.confirmations is None:  # a robust search has them already
+            ev.confirmations, runs = self.problem.confirm(ev)
+            self.counters.confirmations += runs
+        primary = ev.confirmations[0]
+        ev.confirmed_value = primary["robustness"]
+        ev.confirmed = primary["holds"] is True
         if ev.confirmed:
             self.falsification = ev
             raise Falsified()
@@ -234,6 +257,16 @@ class Result:
         return self.best.value if self.best is not None else math.nan
 
     @property
+    def confirmations(self) -> list[dict[str, Any]]:
+        """One entry per confirmation setting: the counterexample's, else the most negative
+        unconfirmed candidate's, else none (nothing was re-simulated)."""
+        if self.falsified and self.best is not None:
+            return list(self.best.confirmations or [])
+        if self.unconfirmed:
+            return list(min(self.unconfirmed, key=lambda e: e.value).confirmations or [])
+        return []
+
+    @property
     def counterexample(self) -> Candidate | None:
         return self.best.candidate if self.falsified and self.best is not None else None
 
@@ -244,6 +277,7 @@ class Result:
             "falsified": self.falsified,
             "robustness": None if self.best is None else float(self.best.value),
             "confirmed_robustness": self.confirmed_robustness,
+            "confirmations": self.confirmations,
             "critical_time": None if rob is None or rob.critical_time is None else float(rob.critical_time),
             "critical_predicate": None if rob is None else rob.critical_predicate_text,
             "simulations": self.simulations,

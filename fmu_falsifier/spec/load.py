@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Iterable
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -35,10 +36,11 @@ SOLVERS = ("rk4", "cvode", "radau", "lsoda")
 TOP_KEYS = ("name", "description", "fmu", "horizon", "grid", "seed", "simulation", "confirmation",
             "inputs", "initial", "parameters", "requirements", "search", "budget", "markers")
 SIM_KEYS = ("solver", "rtol", "atol", "substeps")
+CONFIRM_KEYS = (*SIM_KEYS, "step")
 INPUT_KEYS = ("range", "nominal", "parameterization", "control_points", "varying_times", "min_step",
               "description")
 REQ_KEYS = ("formula", "description")
-SEARCH_KEYS = ("method", "options")
+SEARCH_KEYS = ("method", "options", "robust")
 BUDGET_KEYS = ("max_simulations", "max_seconds", "max_linearizations")
 #: Most grid points a spec may ask for.
 MAX_GRID_POINTS = 10_000_000
@@ -75,7 +77,8 @@ def _validate(path: Path, text: str, data: dict[str, Any], system: Any, opener: 
     horizon, grid = _horizon_and_grid(c, data)
     seed = _seed(c, data)
     simulation = _sim_options(c, data, "simulation", SimulationOptions())
-    confirmation = _sim_options(c, data, "confirmation", TIGHT)
+    confirmations = _confirmations(c, data, grid)
+    robust = _robust(c, data)
     inputs = _inputs(c, data, system, grid, horizon)
     fixed, searched = _start_values(c, data, system)
     variables = tuple(system.variable_names) if system is not None else None
@@ -88,7 +91,9 @@ def _validate(path: Path, text: str, data: dict[str, Any], system: Any, opener: 
     assert horizon is not None and grid is not None and fmu_rel is not None
     return Spec(path=path, name=name, description=description, fmu_path=fmu_path, horizon=float(horizon),
                 grid=float(grid), inputs=tuple(inputs), fixed_start=fixed, searched_start=tuple(searched),
-                requirements=tuple(requirements), simulation=simulation, confirmation=confirmation,
+                requirements=tuple(requirements), simulation=simulation,
+                confirmation=confirmations[0] if confirmations else TIGHT, confirmations=confirmations,
+                robust=robust,
                 method=method, method_options=dict(options), max_simulations=_int(max_sims),
                 max_seconds=None if max_secs is None else float(max_secs), max_linearizations=_int(max_lins),
                 seed=seed, markers=markers, data=data, text=text, _system=system)
@@ -263,9 +268,9 @@ def known_methods() -> tuple[str, ...]:
 
 
 def _sim_options(c: Checker, data: dict[str, Any], table: str,
-                 default: SimulationOptions) -> SimulationOptions:
+                 default: SimulationOptions, keys: tuple[str, ...] = SIM_KEYS) -> SimulationOptions:
     t = c.table("", data, table)
-    c.keys(table, t, SIM_KEYS)
+    c.keys(table, t, keys)
     solver = c.string(table, t, "solver", default.solver, choices=SOLVERS) or default.solver
     rtol = c.number(table, t, "rtol", default.rtol, positive=True)
     atol = c.number(table, t, "atol", default.atol, positive=True)
@@ -273,6 +278,41 @@ def _sim_options(c: Checker, data: dict[str, Any], table: str,
     return SimulationOptions(solver=solver, rtol=float(rtol or default.rtol),
                              atol=float(atol or default.atol),
                              substeps=int(substeps or default.substeps))
+
+
+# -- [confirmation] -----------------------------------------------------------------------------------
+def _confirmations(c: Checker, data: dict[str, Any], grid: float | None) -> tuple[SimulationOptions, ...] | None:
+    """``[confirmation]`` (one setting) or ``[[confirmation]]`` (an ensemble, the first is primary);
+    ``None`` when absent (the FMU's default, see ``Problem.confirmation_settings``)."""
+    if "confirmation" not in data:
+        return None
+    value = data["confirmation"]
+    tables = [value] if isinstance(value, dict) else value if isinstance(value, list) else None
+    if not tables or not all(isinstance(t, dict) for t in tables):
+        c.add("", "confirmation", "expected a table ([confirmation]) or an array of tables ([[confirmation]]) "
+              f"of solver settings, found {type_name(value)}", value)
+        return None
+    settings = []
+    for i, t in enumerate(tables):
+        name = "confirmation" if isinstance(value, dict) else f"confirmation[{i}]"
+        opts = _sim_options(c, {name: t}, name, TIGHT, CONFIRM_KEYS)
+        step = c.number(name, t, "step", None, positive=True)
+        if step is not None and grid is not None and step > grid * (1 + 1e-9):
+            c.add(name, "step", f"must not exceed the grid ({toml_text(grid)} s): inputs are held per grid step",
+                  step)
+            step = None
+        settings.append(replace(opts, step=None if step is None else float(step)))
+    return tuple(settings)
+
+
+def _robust(c: Checker, data: dict[str, Any]) -> bool:
+    """``[search] robust = true``: score every candidate by its worst robustness over the ensemble."""
+    search = data.get("search")
+    v = search.get("robust", False) if isinstance(search, dict) else False
+    if not isinstance(v, bool):
+        c.add("search", "robust", f"expected true or false, found {type_name(v)}", v)
+        return False
+    return v
 
 
 def _input(c: Checker, table: str, name: str, d: dict[str, Any], grid: float | None,

@@ -82,6 +82,10 @@ class Spec:
     data: dict[str, Any] = field(repr=False)
     text: str = field(default="", repr=False)
     _system: Any = field(default=None, repr=False)
+    #: the ``[confirmation]`` ensemble (``None``: the FMU's default); ``confirmation`` is its first
+    confirmations: tuple[SimulationOptions, ...] | None = None
+    #: ``[search] robust``: solver-robust search over the ensemble
+    robust: bool = False
 
     # -- the pieces of a falsification -----------------------------------------------------------------
     @cached_property
@@ -124,7 +128,7 @@ class Spec:
         req = self.requirement(requirement)
         return Problem(self.system, req.requirement(), self.input_space(),
                        InitialSpace(self.searched_start), dict(self.fixed_start), self.simulation,
-                       self.confirmation, name=f"{self.name}/{req.name}")
+                       self.confirmations, name=f"{self.name}/{req.name}", robust=self.robust)
 
     def parameterization(self) -> Any:
         """The samplers' input parameterization built from the ``[inputs.*]`` tables."""

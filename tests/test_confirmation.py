@@ -125,8 +125,9 @@ def _spec(tmp_path: Path, steam: Path, body: str, top: str = "") -> Path:
 
 
 def test_spec_reads_an_ensemble_and_rejects_bad_settings(tmp_path, steam):
-    spec = load_spec(_spec(tmp_path, steam, '[[confirmation]]\nsolver = "cvode"\nrtol = 1e-3\natol = 1e-6\n'
-                                            '[[confirmation]]\nsolver = "rk4"\nstep = 0.001\n[search]\nrobust = true\n'))
+    body = ('[[confirmation]]\nsolver = "cvode"\nrtol = 1e-3\natol = 1e-6\n'
+            '[[confirmation]]\nsolver = "rk4"\nstep = 0.001\n[search]\nrobust = true\n')
+    spec = load_spec(_spec(tmp_path, steam, body))
     assert spec.confirmation == LOOSE and spec.robust
     problem = spec.problem()
     assert [problem.setting_document(s) for s in problem.confirmation_settings()] == [

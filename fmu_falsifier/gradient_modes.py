@@ -8,6 +8,10 @@ mode (not FMI 2.0, so known only by trying once). Otherwise the discrete states 
 frozen between their events: exact when they do not depend on the inputs or states, and said
 in one warning when the user could change it (solver, isolation, FMU state).
 
+A *co-simulation* FMU has no adjoint (its states cannot be set): it gets the ``"perturbation"``
+gradient inside an input parameterization (:mod:`fmu_falsifier.gradients.perturbation`), resumed
+from FMU states where it has them and from t = 0 otherwise (:func:`perturbation_resumes`).
+
 The verdict of the probe is kept per system in :data:`SAMPLED_VERDICTS` (a weak dictionary, so
 it goes with the system), never on the system object.
 """
@@ -19,7 +23,9 @@ import weakref
 from dataclasses import dataclass
 
 from .errors import FmuError
+from .fmu.cs_checkpoints import can_resume
 from .fmu.sampled import discrete_states, simulate_sampled
+from .gradients.perturbation import PERTURBATION
 from .problem import Problem
 
 #: :func:`sampled_unavailable`'s answer for an FMU that refuses to set its discrete states.
@@ -104,10 +110,24 @@ def warn_held_frozen(problem: Problem, policy: DiscreteStatePolicy, who: str, st
                   "events (exact when they do not depend on the inputs or states)", stacklevel=stacklevel + 1)
 
 
+def perturbation_resumes(problem: Problem) -> str | None:
+    """Why the perturbation gradient of a co-simulation FMU cannot resume from FMU states
+    (``None``: it can; otherwise it re-simulates each parameter from t = 0)."""
+    if can_resume(problem.system):
+        return None
+    if not getattr(problem.system, "in_process", False):
+        return "the FMU runs isolated in another process"
+    return "the FMU cannot get and set its state"
+
+
 def auto_mode(problem: Problem) -> str:
-    """What ``GradientDescent(mode="auto")`` uses on ``problem``: ``"sampled"`` when its FMU has
-    discrete states and the gradient through their updates can be had (:func:`sampled_unavailable`),
-    else ``"discrete"``, with :func:`warn_held_frozen`'s warning when the user could change it."""
+    """What ``GradientDescent(mode="auto")`` uses on ``problem``: ``"perturbation"`` for a
+    co-simulation FMU (no adjoint; it needs an input parameterization); ``"sampled"`` when its FMU
+    has discrete states and the gradient through their updates can be had
+    (:func:`sampled_unavailable`), else ``"discrete"``, with :func:`warn_held_frozen`'s warning when
+    the user could change it."""
+    if problem.system.interface == "cs":
+        return PERTURBATION
     policy = discrete_state_policy(problem)
     warn_held_frozen(problem, policy, "the local search", stacklevel=3)
     return policy.mode

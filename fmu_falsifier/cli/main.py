@@ -8,11 +8,11 @@ import warnings
 from collections.abc import Sequence
 
 from ..errors import FalsifierError
-from . import experiment, fmu_commands, replay, robustness, run_commands
+from . import experiment, fmu_commands, gradcheck, replay, robustness, run_commands
 from .output import EXIT_ERROR, PROG, GuardStdout, report_error, show_warning
 
 #: The command groups, in the order ``--help`` lists their commands.
-COMMAND_GROUPS = (fmu_commands, robustness, run_commands, replay, experiment)
+COMMAND_GROUPS = (fmu_commands, robustness, run_commands, replay, experiment, gradcheck)
 
 
 class _Parser(argparse.ArgumentParser):

@@ -24,6 +24,7 @@ import numpy as np
 
 from ..gradient_modes import auto_mode
 from ..gradients import COSTS, MODES, Gradient, gradient
+from ..gradients.perturbation import PERTURBATION, ParameterGradient, perturbation_gradient
 from ..margin import linearized_worst_case
 from ..parameterization import Parameterization, as_scheme, bind, parameter_differences
 from ..problem import Candidate, Evaluation
@@ -87,8 +88,9 @@ class GradientDescent(Strategy):
     name: str = "gd"
 
     def __post_init__(self) -> None:
-        if self.mode not in MODES and self.mode != "auto":
-            raise ValueError(f"GradientDescent.mode {self.mode!r}: expected auto or one of {', '.join(MODES)}")
+        if self.mode not in MODES and self.mode not in ("auto", PERTURBATION):
+            raise ValueError(f"GradientDescent.mode {self.mode!r}: expected auto, {PERTURBATION} or one of "
+                             f"{', '.join(MODES)}")
         if self.cost not in COSTS:
             raise ValueError(f"GradientDescent.cost {self.cost!r}: expected one of {', '.join(COSTS)}")
         if not self.c > 1 or not self.h0 > 0:
@@ -96,7 +98,7 @@ class GradientDescent(Strategy):
 
     @property
     def linearize(self) -> str:
-        return {"discrete": "stages", "sampled": "sampled"}.get(self.mode, "grid")
+        return {"discrete": "stages", "sampled": "sampled", PERTURBATION: None}.get(self.mode, "grid")
 
     def resolved(self, problem) -> GradientDescent:
         """This configuration with ``mode="auto"`` made concrete for ``problem``."""
@@ -107,7 +109,7 @@ class GradientDescent(Strategy):
     def run(self, ctx: SearchContext) -> None:
         if self.mode == "auto":
             return self.resolved(ctx.problem).run(ctx)
-        lin = "stages" if self.vertex_jumps and self.linearize != "sampled" else self.linearize
+        lin = "stages" if self.vertex_jumps and self.linearize not in ("sampled", None) else self.linearize
         start = ctx.evaluate(ctx.problem.nominal(), linearize=lin, stride=self.stride)
         self.descend(ctx, start)
 
@@ -116,7 +118,10 @@ class GradientDescent(Strategy):
         if self.mode == "auto":
             return self.resolved(ctx.problem).descend(ctx, start)
         problem = ctx.problem
-        lazy = self.mode == "sampled"  # plain candidates; the accepted ones are differentiated
+        if self.mode == PERTURBATION and self.parameterization is None:
+            raise ValueError("the perturbation gradient (a co-simulation FMU) needs an input parameterization: "
+                             "give the inputs control points (vertex+gd, or a hybrid)")
+        lazy = self.mode in ("sampled", PERTURBATION)  # plain candidates; the accepted ones are differentiated
         lin = "stages" if self.vertex_jumps and not lazy else self.linearize
         each = None if lazy else lin
         if self.parameterization is not None and start.candidate.params is None:
@@ -128,8 +133,12 @@ class GradientDescent(Strategy):
             start = ctx.evaluate(start.candidate, linearize=each, stride=self.stride)
         if start.failed or start.robustness is None or start.robustness.critical_index is None:
             return start  # no critical point (e.g. infinite robustness): nothing to differentiate
-        best = self._jump(ctx, start) if lin == "stages" else start
-        grad = self._gradient_at(ctx, best)
+        if self.mode == PERTURBATION:
+            grad = self._gradient_at(ctx, start)
+            best, grad = self._jump_by_sign(ctx, start, grad)
+        else:
+            best = self._jump(ctx, start) if lin == "stages" else start
+            grad = self._gradient_at(ctx, best)
         mover = _Family(self._bound(problem)) if self.parameterization is not None else _FreeForm(problem)
         return self.step_controlled(ctx, best, grad, lambda cand, g, h: mover.step(self, cand, g, h),
                                     lambda ev: self._gradient_at(ctx, ev),
@@ -167,7 +176,15 @@ class GradientDescent(Strategy):
                 h /= self.c
         return best
 
-    def _gradient_at(self, ctx: SearchContext, ev: Evaluation) -> Gradient:
+    def _gradient_at(self, ctx: SearchContext, ev: Evaluation) -> Gradient | ParameterGradient:
+        if self.mode == PERTURBATION:  # charged as the simulations it costs, rounded up
+            ctx.check()
+            par = self._bound(ctx.problem)
+            theta = ev.candidate.params if ev.candidate.params is not None else par.nominal()
+            g = perturbation_gradient(ctx.problem, par, theta, ev.robustness, cost=self.cost)
+            ctx.counters.simulations += math.ceil(g.simulations)
+            ctx.counters.linearizations += 1
+            return g
         if self.mode == "sampled":
             return ctx.gradient(ev, cost=self.cost, memory=self.memory, structure=self.structure)
         return self._gradient(ev, ctx.problem.initial.names)
@@ -186,6 +203,19 @@ class GradientDescent(Strategy):
                 break
             best = ev
         return best
+
+    def _jump_by_sign(self, ctx: SearchContext, best: Evaluation, grad: ParameterGradient):
+        """Jumps to the parameter box's first-order worst vertex (θ_m at the bound its gradient
+        points away from), up to ``vertex_jumps`` times while it improves."""
+        par = self._bound(ctx.problem)
+        for _ in range(self.vertex_jumps):
+            theta = best.candidate.params if best.candidate.params is not None else par.nominal()
+            vertex = np.where(grad.dtheta > 0, par.lower, np.where(grad.dtheta < 0, par.upper, theta))
+            ev = ctx.evaluate(par.candidate(vertex, origin=self.name))
+            if ev.failed or ev.value >= best.value or ev.robustness.critical_index is None:
+                break
+            best, grad = ev, self._gradient_at(ctx, ev)
+        return best, grad
 
     def _gradient(self, ev: Evaluation, initial_names: tuple[str, ...]) -> Gradient:
         return gradient(ev.trace, ev.robustness, mode=self.mode, cost=self.cost,
@@ -236,9 +266,12 @@ class _Family:
     def step(self, gd: GradientDescent, cand: Candidate, grad: Gradient, h: float):
         par = self.par
         theta = cand.params if cand.params is not None else par.nominal()
-        g = np.zeros(len(theta))
-        for m, dx, dw, dtheta in parameter_differences(par, theta):
-            g[m] = (np.sum(grad.dw * dw) + np.sum(grad.dx0 * dx)) / dtheta
+        if isinstance(grad, ParameterGradient):  # already with respect to θ (a co-simulation FMU)
+            g = grad.dtheta
+        else:
+            g = np.zeros(len(theta))
+            for m, dx, dw, dtheta in parameter_differences(par, theta):
+                g[m] = (np.sum(grad.dw * dw) + np.sum(grad.dx0 * dx)) / dtheta
         gn = g * self.width
         scale = np.abs(gn).max(initial=0.0)
         if not math.isfinite(scale) or scale == 0.0:

@@ -1,0 +1,69 @@
+"""``gradcheck SPEC``: is the gradient the search would use trustworthy on this FMU?
+
+Checks, for each requirement of the spec, the gradient of the mode the search picks
+(:func:`fmu_falsifier.gradient_modes.auto_mode`, or ``--mode``) against central differences
+of the real simulation (:func:`fmu_falsifier.gradients.verify.verify_gradient`). Exit 0 when
+every check passes, 1 when one does not, 2 on an error.
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from ..gradient_modes import auto_mode
+from ..gradients.verify import ALL_MODES, verify_gradient
+from ..parameterization import as_scheme, bind
+from .output import EXIT_FALSIFIED, EXIT_OK, print_json, stdout
+from .run_commands import load, requirements
+
+
+def check_requirement(spec: Any, requirement: str, args: argparse.Namespace) -> dict[str, Any]:
+    """One requirement's check as a plain document (what ``--json`` prints)."""
+    problem = spec.problem(requirement)
+    mode = auto_mode(problem) if args.mode == "auto" else args.mode
+    par = bind(as_scheme(spec.parameterization()), problem) if mode == "perturbation" else None
+    result = verify_gradient(problem, mode=mode, parameterization=par, directions=args.directions,
+                             seed=args.seed)
+    return {"requirement": requirement, "fmu": problem.system.name, **result.as_dict()}
+
+
+def result_line(doc: dict[str, Any]) -> str:
+    """``pressure: gradient OK: ... (mode discrete, cost robustness; largest relative error ...)``."""
+    return (f"{doc['requirement']}: {doc['verdict']}\n"
+            f"  mode {doc['mode']}, cost {doc['cost']}, {doc['variables']} variables; largest relative error "
+            f"{doc['max_relative_error']:.3g}; gradient {doc['gradient_simulations']:.4g} simulations, "
+            f"differences {doc['difference_simulations']} simulations")
+
+
+def cmd_gradcheck(args: argparse.Namespace) -> int:
+    spec = load(args.spec, args)
+    docs = [check_requirement(spec, r, args) for r in requirements(spec, args.requirement)]
+    if args.json:
+        print_json({"spec": str(args.spec), "checks": docs, "ok": all(d["ok"] for d in docs)})
+    else:
+        out = stdout()
+        for d in docs:
+            out.write(result_line(d) + "\n")
+    return EXIT_OK if all(d["ok"] for d in docs) else EXIT_FALSIFIED
+
+
+def positive(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text}")
+    return value
+
+
+def register(sub: Any, common: argparse.ArgumentParser) -> None:
+    p = sub.add_parser("gradcheck", parents=[common],
+                       help="check the search's gradient against central differences (exit 0 ok, 1 not)")
+    p.add_argument("spec", metavar="SPEC")
+    p.add_argument("--requirement", action="append", metavar="NAME", help="only this requirement")
+    p.add_argument("--mode", default="auto", choices=("auto", *ALL_MODES),
+                   help="the gradient mode (default: the one the search picks)")
+    p.add_argument("--directions", type=positive, default=8, metavar="K",
+                   help="check K random directions when there are more than K variables (default 8)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the random directions")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_gradcheck)

@@ -109,7 +109,8 @@ class CsCheckpoints:
                 out[name] = float(got[pos])
                 pos += 1
         if not all(np.isfinite(list(out.values()))):
-            raise FmuError("the outputs became NaN or infinite", fmu=self.system.name, time=float(self.times[self.stop]))
+            raise FmuError("the outputs became NaN or infinite", fmu=self.system.name,
+                           time=float(self.times[self.stop]))
         return out
 
     @property

@@ -100,6 +100,9 @@ def perturbation_gradient(problem: Any, par, theta: np.ndarray, rob: Robustness,
                           rel: float = REL_STEP) -> ParameterGradient:
     """∂cost/∂θ at ``theta`` by forward perturbations resumed from FMU states (see the module)."""
     system, times = problem.system, problem.times
+    if system.interface != "cs":
+        raise ValueError(f"{system.name}: the perturbation gradient is for co-simulation FMUs; this one is "
+                         "simulated as model exchange (use the adjoint: discrete, continuous or sampled)")
     theta = np.asarray(theta, dtype=float)
     k = int(rob.critical_index)
     read = cost_signals(rob, cost)

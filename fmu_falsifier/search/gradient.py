@@ -120,7 +120,8 @@ class GradientDescent(Strategy):
         problem = ctx.problem
         if self.mode == PERTURBATION and self.parameterization is None:
             raise ValueError("the perturbation gradient (a co-simulation FMU) needs an input parameterization: "
-                             "give the inputs control points (vertex+gd, or a hybrid)")
+                             "search options { family = true } for gd/vertex+gd, { local = { family = true } } "
+                             "for a hybrid")
         lazy = self.mode in ("sampled", PERTURBATION)  # plain candidates; the accepted ones are differentiated
         lin = "stages" if self.vertex_jumps and not lazy else self.linearize
         each = None if lazy else lin

@@ -25,7 +25,8 @@ object) and the sampler's options. ``gd`` takes GradientDescent's options (and i
 ``parameterization``: it moves the whole signal on the grid). A parameterization that is a
 constraint (``min_step`` with varying times, :func:`~fmu_falsifier.parameterization.constrains`)
 is the input class: then ``family`` defaults to true and ``gd``/``vertex+gd`` keep it too, so
-that no candidate leaves the class.
+that no candidate leaves the class; ``gd``/``vertex+gd`` also take ``family = true`` themselves
+(a co-simulation FMU, whose perturbation gradient lives in a parameterization).
 """
 
 from __future__ import annotations
@@ -85,7 +86,9 @@ def make_strategy(name: str, **options: Any) -> Strategy:
     if key not in METHODS:
         raise StrategyError(f"unknown search method {name!r}; valid methods are {', '.join(METHODS)}")
     if key in ("gd", "vertex+gd"):  # the full-resolution signal moves, unless the family is a constraint
-        opts = {k: v for k, v in options.items() if k != "parameterization" or constrains(v)}
+        family = options.get("family")  # true: stay in the parameterization (e.g. a co-simulation FMU)
+        opts = {k: v for k, v in options.items()
+                if k != "family" and (k != "parameterization" or (constrains(v) if family is None else family))}
         if key == "vertex+gd":
             opts = {"vertex_jumps": 5, "name": "vertex+gd", **opts}
         return _build(_gradient_descent(), key, opts)

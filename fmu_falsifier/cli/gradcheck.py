@@ -32,8 +32,8 @@ def result_line(doc: dict[str, Any]) -> str:
     """``pressure: gradient OK: ... (mode discrete, cost robustness; largest relative error ...)``."""
     return (f"{doc['requirement']}: {doc['verdict']}\n"
             f"  mode {doc['mode']}, cost {doc['cost']}, {doc['variables']} variables; largest relative error "
-            f"{doc['max_relative_error']:.3g}; gradient {doc['gradient_simulations']:.4g} simulations, "
-            f"differences {doc['difference_simulations']} simulations")
+            f"{doc['max_relative_error']:.3g}; cost in simulations: gradient {doc['gradient_simulations']:.4g}, "
+            f"central differences {doc['difference_simulations']}")
 
 
 def cmd_gradcheck(args: argparse.Namespace) -> int:

@@ -2,7 +2,7 @@
 
 >>> r = verify_gradient(problem, mode="discrete", directions=8)       # doctest: +SKIP
 >>> r.verdict
-'gradient OK: cosine 0.99999 over 8 directions (threshold 0.999)'
+'gradient OK: cosine 0.9999993 over 8 directions (threshold 0.999)'
 
 The gradient is the one the search would use in ``mode``: the adjoint over the input samples
 and the searched start values (``discrete``, ``continuous``, ``sampled``), or the perturbation
@@ -58,8 +58,8 @@ class GradcheckResult:
     def verdict(self) -> str:
         over = f"{self.directions} {'coordinates' if self.coordinates else 'directions'}"
         if self.ok:
-            return f"gradient OK: cosine {self.cosine:.6g} over {over} (threshold {self.threshold:g})"
-        return (f"gradient NOT trustworthy: cosine {self.cosine:.6g} over {over} is below {self.threshold:g} "
+            return f"gradient OK: cosine {self.cosine:.7f} over {over} (threshold {self.threshold:g})"
+        return (f"gradient NOT trustworthy: cosine {self.cosine:.7f} over {over} is below {self.threshold:g} "
                 f"(largest relative error {self.max_relative_error:.3g})")
 
     def as_dict(self) -> dict[str, Any]:

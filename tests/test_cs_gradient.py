@@ -131,3 +131,17 @@ def test_steam_condenser_cs_falsified_within_300(steam_cs):
     result = falsify(problem, search=spec.strategy(), budget=spec.budget(), seed=0)
     assert result.falsified and result.simulations <= 300, result.summary()
     assert result.best.value < 0
+
+
+def test_cost_is_known_before_and_the_budget_holds(linear_cs, steam_cs):
+    from fmu_falsifier.budget import Budget
+    from fmu_falsifier.gradients.perturbation import perturbation_cost
+    par = bind(uniform_scheme("hold", 10), linear_cs)
+    theta = wavy(par)
+    rob = robustness(linear_cs.requirement.formula, linear_cs.simulate(par.candidate(theta)))
+    g = perturbation_gradient(linear_cs, par, theta, rob)
+    assert perturbation_cost(linear_cs, par, theta, rob.critical_index) == pytest.approx(g.simulations, abs=1e-12)
+    spec, problem, _ = steam_cs
+    result = falsify(problem, search=spec.strategy(), budget=Budget(max_simulations=50), seed=0)
+    assert not result.falsified and result.simulations <= 50
+    assert "perturbation gradient needs" in result.stop_reason

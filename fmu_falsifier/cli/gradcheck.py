@@ -24,7 +24,7 @@ def check_requirement(spec: Any, requirement: str, args: argparse.Namespace) -> 
     mode = auto_mode(problem) if args.mode == "auto" else args.mode
     par = bind(as_scheme(spec.parameterization()), problem) if mode == "perturbation" else None
     result = verify_gradient(problem, mode=mode, parameterization=par, directions=args.directions,
-                             seed=args.seed)
+                             seed=args.seed, step=args.step)
     return {"requirement": requirement, "fmu": problem.system.name, **result.as_dict()}
 
 
@@ -64,6 +64,8 @@ def register(sub: Any, common: argparse.ArgumentParser) -> None:
                    help="the gradient mode (default: the one the search picks)")
     p.add_argument("--directions", type=positive, default=8, metavar="K",
                    help="check K random directions when there are more than K variables (default 8)")
+    p.add_argument("--step", type=float, default=None, metavar="H",
+                   help="central-difference step relative to each box width (default 1e-6; 1e-8 in sampled mode)")
     p.add_argument("--seed", type=int, default=0, help="seed of the random directions")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_gradcheck)

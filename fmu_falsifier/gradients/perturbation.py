@@ -96,6 +96,18 @@ def perturbations(par, theta: np.ndarray, rel: float = REL_STEP) -> list[tuple[i
     return out
 
 
+def perturbation_cost(problem: Any, par, theta: np.ndarray, k: int, rel: float = REL_STEP) -> float:
+    """What :func:`perturbation_gradient` will cost at ``theta`` with critical sample ``k``, in
+    simulation-equivalents (without running anything): a search checks it against its budget."""
+    n = max(len(problem.times) - 1, 1)
+    firsts = [first for *_, first in perturbations(par, np.asarray(theta, dtype=float), rel) if first <= k]
+    if not getattr(problem.system, "in_process", False):
+        return float(1 + len(firsts))
+    if not can_resume(problem.system):
+        return k * (1 + len(firsts)) / n
+    return (k + sum(k - first if first > 0 else k for first in firsts)) / n
+
+
 def perturbation_gradient(problem: Any, par, theta: np.ndarray, rob: Robustness, *, cost: str = "robustness",
                           rel: float = REL_STEP) -> ParameterGradient:
     """∂cost/∂θ at ``theta`` by forward perturbations resumed from FMU states (see the module)."""

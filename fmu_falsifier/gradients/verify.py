@@ -30,6 +30,10 @@ from .sampled import sampled_gradient
 
 #: the cosine a mode must reach (the continuous costate is interpolated, so it gets less)
 THRESHOLDS = {"discrete": 0.999, "sampled": 0.999, PERTURBATION: 0.999, "continuous": 0.95}
+#: the relative difference step per mode: a sampled-data loop is sensitive (Maglev over ~2 s is
+#: linear only for steps below ~1e-8 of the box, see :func:`~fmu_falsifier.gradients.check.check_sampled_gradient`)
+STEPS = {"sampled": 1e-8}
+DEFAULT_STEP = 1e-6
 ALL_MODES = (*MODES, PERTURBATION)
 
 
@@ -72,10 +76,11 @@ class GradcheckResult:
 
 
 def verify_gradient(problem: Any, candidate: Candidate | None = None, *, mode: str, parameterization=None,
-                    directions: int = 8, cost: str = "robustness", step: float = 1e-6, seed: int = 0,
+                    directions: int = 8, cost: str = "robustness", step: float | None = None, seed: int = 0,
                     threshold: float | None = None) -> GradcheckResult:
     """Check ``mode``'s gradient at ``candidate`` (default: the nominal one; in ``perturbation``
     mode the family's nominal member) against central differences (see the module)."""
+    step = STEPS.get(mode, DEFAULT_STEP) if step is None else float(step)
     if mode not in ALL_MODES:
         raise ValueError(f"gradient mode {mode!r}: expected one of {', '.join(ALL_MODES)}")
     if directions < 1:
@@ -116,7 +121,7 @@ def verify_gradient(problem: Any, candidate: Candidate | None = None, *, mode: s
     cos = float(a @ f / (np.linalg.norm(a) * np.linalg.norm(f) + 1e-300))
     rel = float(np.max(np.abs(a - f)) / (np.max(np.abs(f)) + 1e-300))
     return GradcheckResult(mode, cost, cos, rel, len(dirs), coords, len(z0), float(sims), 2 * len(dirs),
-                           THRESHOLDS[mode] if threshold is None else threshold, a, f)
+                           THRESHOLDS.get(mode, 0.999) if threshold is None else threshold, a, f)
 
 
 def effective_cost(rob, cost: str) -> str:

@@ -22,9 +22,10 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import BudgetExhausted
 from ..gradient_modes import auto_mode
 from ..gradients import COSTS, MODES, Gradient, gradient
-from ..gradients.perturbation import PERTURBATION, ParameterGradient, perturbation_gradient
+from ..gradients.perturbation import PERTURBATION, ParameterGradient, perturbation_cost, perturbation_gradient
 from ..margin import linearized_worst_case
 from ..parameterization import Parameterization, as_scheme, bind, parameter_differences
 from ..problem import Candidate, Evaluation
@@ -182,6 +183,11 @@ class GradientDescent(Strategy):
             ctx.check()
             par = self._bound(ctx.problem)
             theta = ev.candidate.params if ev.candidate.params is not None else par.nominal()
+            need = math.ceil(perturbation_cost(ctx.problem, par, theta, int(ev.robustness.critical_index)))
+            most = ctx.counters.budget.max_simulations
+            if most is not None and ctx.counters.simulations + need > most:
+                raise BudgetExhausted(f"simulation budget of {most} spent (a perturbation gradient needs "
+                                      f"{need} more simulations)")
             g = perturbation_gradient(ctx.problem, par, theta, ev.robustness, cost=self.cost)
             ctx.counters.simulations += math.ceil(g.simulations)
             ctx.counters.linearizations += 1

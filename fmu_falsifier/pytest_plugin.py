@@ -30,7 +30,6 @@ import argparse
 import glob
 import re
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -39,10 +38,9 @@ import pytest
 from .errors import FalsifierError
 
 if TYPE_CHECKING:
-    from .margin import MarginEstimate
     from .report import Artifacts
-    from .search.base import Result
     from .spec import Spec
+    from .verify import Verdict as SearchVerdict
 
 INI_SPECS = "falsify_specs"
 MARKER = "falsify"
@@ -128,16 +126,15 @@ def falsify_out_dir(pytestconfig: pytest.Config, tmp_path_factory: pytest.TempPa
 # The engine of one requirement (what `fmu-falsify check --out` does for it)
 # ---------------------------------------------------------------------------------------------------------
 
-@dataclass
 class Verdict:
-    """One requirement searched: the result, where its artifacts are, and its worst-case margin."""
+    """How the plugin reports one searched requirement (:class:`~fmu_falsifier.verify.Verdict`)."""
 
-    spec: Spec
-    requirement: str
-    result: Result
-    artifacts: Artifacts
-    margin: MarginEstimate | None = None
-    margin_note: str = ""
+    def __init__(self, found: SearchVerdict) -> None:
+        self.found = found
+        self.spec, self.requirement, self.result = found.spec, found.requirement, found.result
+        assert found.artifacts is not None, "the plugin always writes the artifacts"
+        self.artifacts: Artifacts = found.artifacts
+        self.margin, self.margin_note = found.margin, found.margin_note
 
     @property
     def falsified(self) -> bool:
@@ -145,7 +142,7 @@ class Verdict:
 
     @property
     def label(self) -> str:
-        return f"{self.spec.name}/{self.requirement}"
+        return self.found.label
 
     def properties(self) -> list[tuple[str, object]]:
         """``(name, value)`` pairs for pytest's ``user_properties`` (JUnit ``<properties>``)."""
@@ -156,14 +153,16 @@ class Verdict:
             ("robustness", s["robustness"]), ("confirmed_robustness", s["confirmed_robustness"]),
             ("critical_time", s["critical_time"]), ("critical_predicate", s["critical_predicate"]),
             ("simulations", s["simulations"]), ("method", s["method"]), ("seed", s["seed"]),
-            ("stop_reason", s["stop_reason"]), ("artifacts", str(self.artifacts.directory))]
+            ("stop_reason", s["stop_reason"]), ("artifacts", str(self.artifacts.directory)),
+            ("termination", self.found.termination)]
         if self.artifacts.counterexample is not None:
             props.append(("counterexample", str(self.artifacts.counterexample)))
         if self.artifacts.best_input is not None:
             props.append(("best_input", str(self.artifacts.best_input)))
         if self.margin is not None:
             props += [("worst_case_margin", self.margin.estimate),
-                      ("worst_case_vertex_robustness", self.margin.vertex_robustness)]
+                      ("worst_case_vertex_robustness", self.margin.vertex_robustness),
+                      ("worst_case_input_class", self.found.input_class)]
         elif self.margin_note:
             props.append(("worst_case_margin", f"not available: {self.margin_note}"))
         return [(k, v) for k, v in props if v is not None]
@@ -179,13 +178,16 @@ class Verdict:
         if s["critical_predicate"]:
             line += f", critical predicate {s['critical_predicate']}"
         cex = self.artifacts.counterexample
-        return "\n".join([
+        lines = [
             line,
             f"formula: {self.spec.requirement(self.requirement).formula}",
             f"counterexample: {cex}",
             f"replay: fmu-falsify replay {self.spec.path} {cex}",
             f"search: {s['method']}, seed {s['seed']}, {s['simulations']} simulation(s), robustness "
-            f"{s['robustness']:.6g} with the search's solver"])
+            f"{s['robustness']:.6g} with the search's solver"]
+        if self.found.termination:
+            lines.append(f"the simulation ended early: {self.found.termination}")
+        return "\n".join(lines)
 
     def held_text(self) -> str:
         """What a held requirement's report section says (best robustness, margin, budget spent)."""
@@ -197,6 +199,9 @@ class Verdict:
                          "but not when re-simulated at tight tolerance")
         lines.append(self.margin.describe() if self.margin is not None
                      else f"worst-case margin not available: {self.margin_note or 'not computed'}")
+        lines += self.found.notes
+        if self.found.termination:
+            lines.append(f"the best candidate's simulation ended early: {self.found.termination}")
         lines.append(f"best input: {self.artifacts.best_input}")
         return "\n".join(lines)
 
@@ -205,28 +210,15 @@ def run_requirement(spec: Spec, requirement: str, out_dir: Path, *, max_simulati
                     seed: int | None = None) -> Verdict:
     """Search one requirement of ``spec`` within its budget; write the artifacts under ``out_dir``.
 
-    Raises :class:`~fmu_falsifier.errors.FalsifierError` when no simulation succeeded (that is an
-    error, not a pass). A held requirement also gets its linearized worst-case margin (two more
-    simulations); an FMU the margin refuses gets a note instead.
+    The same engine as ``fmu-falsify check`` (:func:`~fmu_falsifier.verify.search_requirement`):
+    what the harness cannot do for the FMU is refused before searching, and the linearized
+    worst-case margin is over the spec's own input class (an FMU the margin refuses gets a note).
+    Raises :class:`~fmu_falsifier.errors.FalsifierError` when no simulation succeeded.
     """
-    from .margin import worst_case_margin
-    from .report import write_artifacts
-    from .search.base import falsify
+    from .verify import search_requirement
 
-    problem = spec.problem(requirement)
-    result = falsify(problem, search=spec.strategy(), budget=spec.budget(max_simulations=max_simulations),
-                     seed=spec.seed if seed is None else seed)
-    if result.best is None:
-        first = next((h.error for h in result.history if h.error), None)
-        raise FalsifierError(f"{spec.path}: requirement {requirement!r}: none of the {result.simulations} "
-                             f"simulation(s) succeeded" + (f"; the first failed with: {first}" if first else ""))
-    verdict = Verdict(spec, requirement, result, write_artifacts(out_dir, spec, requirement, problem, result))
-    if not result.falsified:
-        try:
-            verdict.margin = worst_case_margin(problem)
-        except (FalsifierError, ValueError) as exc:  # e.g. a sampled controller, a co-simulation FMU
-            verdict.margin_note = str(exc).splitlines()[0]
-    return verdict
+    return Verdict(search_requirement(spec, requirement, max_simulations=max_simulations, seed=seed,
+                                      out_dir=out_dir))
 
 
 # ---------------------------------------------------------------------------------------------------------

@@ -38,11 +38,11 @@ FLOORS: dict[str, int] = {
     # 3: gradients (terminal costate, backward passes, jumps, gradient check)
     "gradients": 3,
     # 4: a falsification problem and which gradient mode it gets
-    "problem": 4, "gradient_modes": 4,
+    "problem": 4, "gradient_modes": 4, "support": 4,
     # 5: the linearized worst case, search strategies
     "margin": 5, "search": 5,
     # 6: specs, reports, plots, campaigns
-    "spec": 6, "report": 6, "plots": 6, "campaign": 6,
+    "spec": 6, "report": 6, "plots": 6, "campaign": 6, "verify": 6,
     # 7: the command line and the pytest plugin
     "cli": 7, "pytest_plugin": 7,
 }

@@ -63,15 +63,29 @@ def add_simulation_options(p: argparse.ArgumentParser) -> None:
 
 
 def add_isolate_option(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--isolate", nargs="?", type=positive_float, const=60.0, default=None,
-                   metavar="SECONDS", help="run the FMU in a supervised worker process; a crash or a call "
-                   "longer than SECONDS (60) is a failed evaluation, not the end of the run")
+    """``--isolate`` (a flag, so that ``run --isolate SPEC`` keeps SPEC) and ``--isolate-timeout S``."""
+    p.add_argument("--isolate", action="store_true",
+                   help="run the FMU in a supervised worker process; a crash or a call longer than "
+                   "--isolate-timeout is a failed evaluation, not the end of the run")
+    p.add_argument("--isolate-timeout", type=positive_float, default=60.0, metavar="SECONDS",
+                   help="with --isolate: the longest one FMU call may take (60)")
+
+
+def method_name(s: str) -> str:
+    """An argparse type: a registered search method, else the error with the closest name."""
+    from ..search.registry import available
+
+    name = s.strip().lower()
+    if name not in available():
+        raise argparse.ArgumentTypeError(f"unknown search method {s!r}{did_you_mean(name, available())}; "
+                                         f"valid methods are {', '.join(available())}")
+    return name
 
 
 def add_search_options(p: argparse.ArgumentParser, method: bool = True) -> None:
     """``--method``, ``--seed``, budgets, ``--out``, ``--isolate``, ``--no-margin`` (run, check, experiment)."""
     if method:
-        p.add_argument("--method", metavar="METHOD",
+        p.add_argument("--method", metavar="METHOD", type=method_name,
                        help="override the spec's method (ur, sa, gd, ur+gd, sa+gd, ...)")
     p.add_argument("--seed", type=seed, help="override the spec's seed")
     p.add_argument("--max-sims", type=positive_int, metavar="N", help="simulation budget")
@@ -80,6 +94,9 @@ def add_search_options(p: argparse.ArgumentParser, method: bool = True) -> None:
     add_isolate_option(p)
     p.add_argument("--no-margin", action="store_true",
                    help="skip the linearized worst-case margin (two extra simulations)")
+    p.add_argument("--stop-on-margin", type=positive_float, metavar="M",
+                   help="stop the search after its first simulation when the worst-case margin over the "
+                   "spec's input class (estimate and simulated vertex) is at least M")
 
 
 # -- values --------------------------------------------------------------------------------------

@@ -10,7 +10,7 @@ from typing import Any
 from ..names import did_you_mean
 from ..report import safe_name
 from .arguments import add_search_options, positive_int
-from .output import EXIT_OK, PROG, UsageError, interactive, print_json, stdout
+from .output import EXIT_OK, PROG, UsageError, interactive, note, print_json, stdout
 from .run_commands import load
 
 
@@ -47,6 +47,10 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers {args.workers}: expected a positive number")
     reqs = list(spec.requirement_names)
+    from ..verify import preflight
+    said = {line for r in reqs for m in methods for line in preflight(spec, r, m)}  # refuses before searching
+    for line in sorted(said):
+        note(line)
     refs = [str(spec.path) if len(reqs) == 1 else f"{spec.path}#{r}" for r in reqs]
     budget = spec.budget(max_simulations=args.max_sims, max_seconds=args.time_limit)
     jobs = campaign.make_jobs(refs, methods, args.runs, budget=budget,

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ..errors import FalsifierError
-from ..report import CaseOutcome, inline_counterexample, run_document, write_artifacts, write_junit
+from ..report import CaseOutcome, inline_counterexample, write_junit
 from .arguments import add_search_options
 from .output import EXIT_ERROR, EXIT_FALSIFIED, EXIT_OK, PROG, note, print_json, progress_bar, report_error, stdout
 
@@ -22,13 +22,13 @@ def load(path: str, args: argparse.Namespace | None = None) -> Spec:
     """The spec at ``path``; with ``--isolate`` its FMU runs in a supervised worker process."""
     from ..spec import load_spec
 
-    isolate = getattr(args, "isolate", None) if args is not None else None
-    if isolate is None:
+    isolate = getattr(args, "isolate", False) if args is not None else False
+    if not isolate:
         return load_spec(path)
     import functools
 
     from ..fmu.isolated import IsolatedSystem
-    return load_spec(path, opener=functools.partial(IsolatedSystem, timeout=isolate))
+    return load_spec(path, opener=functools.partial(IsolatedSystem, timeout=args.isolate_timeout))
 
 
 def requirements(spec: Spec, names: Sequence[str] | None) -> list[str]:
@@ -41,47 +41,33 @@ def requirements(spec: Spec, names: Sequence[str] | None) -> list[str]:
 
 
 def run_one(spec: Spec, requirement: str, args: argparse.Namespace, out: str | None) -> dict[str, Any]:
-    """Falsify one requirement of a spec; write artifacts under ``out``; the run --json object."""
-    from ..search.base import falsify
+    """Falsify one requirement of a spec (:func:`~fmu_falsifier.verify.search_requirement`); the
+    run --json object, with the artifacts under ``out`` or the counterexample inline."""
+    from ..verify import search_requirement
 
-    problem = spec.problem(requirement)
-    strategy = spec.strategy(args.method)
-    budget = spec.budget(max_simulations=args.max_sims, max_seconds=args.time_limit)
-    seed = spec.seed if args.seed is None else args.seed
-    margin = None if getattr(args, "no_margin", False) else _margin(problem)
-    progress, callback = progress_bar(budget.max_simulations, f"{spec.name}/{requirement}")
+    progress, callback = progress_bar(spec.budget(max_simulations=args.max_sims).max_simulations,
+                                      f"{spec.name}/{requirement}")
     with progress:
-        result = falsify(problem, search=strategy, budget=budget, seed=seed, callback=callback)
-    if result.best is None:
-        first = next((h.error for h in result.history if h.error), None)
-        why = f"; the first failed with: {first}" if first else ""
-        raise FalsifierError(f"{spec.path}: requirement {requirement!r}: none of the {result.simulations} "
-                             f"simulation(s) succeeded{why}")
-    doc = run_document(result, spec=spec.path, requirement=requirement, seed=seed, margin=margin)
-    if out is not None:
-        art = write_artifacts(out, spec, requirement, problem, result)
-        doc["counterexample"] = str(art.counterexample) if art.counterexample else None
-        doc["artifacts"] = str(art.directory)
-    elif result.falsified:
-        doc["counterexample"] = inline_counterexample(problem.times, problem.inputs.names, result.best.candidate.w)
+        verdict = search_requirement(
+            spec, requirement, method=args.method, max_simulations=args.max_sims, max_seconds=args.time_limit,
+            seed=args.seed, out_dir=out, margin=not getattr(args, "no_margin", False),
+            stop_on_margin=getattr(args, "stop_on_margin", None), callback=callback, note=note)
+    if verdict.margin is None and verdict.margin_note:
+        note(f"worst-case margin not available: {verdict.margin_note}")
+    if verdict.termination:
+        note(f"{verdict.label}: the best candidate's simulation ended early: {verdict.termination}")
+    doc = verdict.document()
+    if out is None and verdict.falsified and verdict.result.best is not None:
+        problem = verdict.problem
+        doc["counterexample"] = inline_counterexample(problem.times, problem.inputs.names,
+                                                      verdict.result.best.candidate.w)
     return doc
-
-
-def _margin(problem: Any) -> Any:
-    """The linearized worst case over the input box (two simulations), or ``None`` if it cannot be had."""
-    from ..margin import worst_case_margin
-
-    try:
-        return worst_case_margin(problem)
-    except (FalsifierError, ValueError) as exc:  # ValueError: e.g. a co-simulation FMU cannot be linearized
-        note(f"worst-case margin not available: {exc}")
-    return None
 
 
 def verdict_line(doc: dict[str, Any]) -> str:
     """One tab-separated line per requirement: verdict, spec/requirement, robustness, counts, ..."""
     verdict = "FALSIFIED" if doc["falsified"] else "held"
-    parts = [f"{verdict}\t{Path(doc['spec']).stem}/{doc['requirement']}"]
+    parts = [f"{verdict}\t{doc.get('name') or Path(doc['spec']).stem}/{doc['requirement']}"]
     rob = doc.get("robustness")
     if rob is not None:
         parts.append(f"robustness={rob:.6g}")
@@ -90,6 +76,7 @@ def verdict_line(doc: dict[str, Any]) -> str:
     if doc.get("critical_time") is not None:
         parts.append(f"critical_time={doc['critical_time']:g}")
     parts.append(f"simulations={doc['simulations']}")
+    parts.append(f"linearizations={doc.get('linearizations', 0)}")
     parts.append(f"seconds={doc['wall_seconds']:.1f}")
     cex = doc.get("counterexample")
     if isinstance(cex, str):
@@ -103,8 +90,14 @@ def verdict_line(doc: dict[str, Any]) -> str:
                          + (f"; best at tight tolerance {min(tight):.6g}" if tight else "") + ")")
     m = doc.get("margin")
     if m:
-        parts.append(f"worst_case_margin={m['estimate']:.6g} (vertex simulated: {m['vertex_robustness']:.6g}"
+        parts.append(f"worst_case_margin={m['estimate']:.6g} (over {m.get('input_class') or m['space']}; "
+                     f"vertex simulated: {m['vertex_robustness']:.6g}"
                      + ("; holds with room to spare" if m["holds_with_room"] else "") + ")")
+    if doc.get("stopped_on_margin"):
+        parts.append("stopped_on_margin=yes (the search stopped early: the margin over the input class is "
+                     "positive with room to spare)")
+    if doc.get("termination"):
+        parts.append(f"terminated={doc['termination']!r}")
     return "\t".join(parts)
 
 

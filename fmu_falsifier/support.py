@@ -1,0 +1,174 @@
+"""What the harness cannot do for one FMU and spec, said before any search (the one place that knows).
+
+:func:`unsupported` reads the model description (through the System) and the problem, and lists
+every reason the run would be wrong or would fail later: an FMI version other than 2.0, an FMU
+that needs its execution tool, a searched input or start value of a type or variability the
+harness cannot set, a String input, a co-simulation FMU that cannot take the grid's steps, a
+requirement on a variable that is not recorded, the ``sampled`` gradient on an FMU with event
+indicators. :func:`require_supported` raises them as one line (``check`` exits 2 on it).
+:func:`notes` lists what is allowed but worth a line (a horizon past the DefaultExperiment's
+``stopTime``, which FMI 2.0 makes a default, not a limit).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from typing import Any
+
+import numpy as np
+
+from .errors import FalsifierError
+from .problem import Problem
+from .stl.ast import signal_names
+
+#: The variable types the harness can set as searched inputs or start values.
+SETTABLE_TYPES = ("Real",)
+
+
+class UnsupportedError(FalsifierError, ValueError):
+    """The harness cannot run this FMU and spec faithfully; ``reasons`` lists why."""
+
+    def __init__(self, fmu: str, reasons: list[str]) -> None:
+        self.fmu, self.reasons = fmu, list(reasons)
+        super().__init__(f"{fmu}: not supported for this run: {'; '.join(self.reasons)}")
+
+
+def _description(system: Any) -> Any:
+    """fmpy's parsed model description of ``system`` (``None`` if the system does not keep it)."""
+    return getattr(system, "description", None)
+
+
+def _interface(md: Any, system: Any) -> Any:
+    if md is None:
+        return None
+    return md.modelExchange if getattr(system, "interface", "me") == "me" else md.coSimulation
+
+
+def _md_variables(md: Any) -> dict[str, Any]:
+    return {} if md is None else {v.name: v for v in md.modelVariables}
+
+
+def recorded_names(system: Any) -> tuple[str, ...]:
+    """The signals a trace records (what the STL monitor can see): states, outputs, inputs."""
+    return (*system.state_names, *system.output_names, *system.input_names)
+
+
+def _settable(name: str, system: Any, md_vars: dict[str, Any], what: str) -> str | None:
+    """Why the start value of ``name`` cannot be set before initialization (``None``: it can)."""
+    v = system.variables.get(name)
+    if v is None:
+        return None  # the spec loader and Problem name unknown variables with a suggestion
+    if v.type not in SETTABLE_TYPES:
+        return f"{what} {name!r} is {v.type}; only {', '.join(SETTABLE_TYPES)} {what}s can be searched"
+    if v.variability == "constant":
+        return f"{what} {name!r} is a constant (FMI 2.0 forbids setting it)"
+    if v.causality in ("calculatedParameter", "independent"):
+        return f"{what} {name!r} has causality {v.causality!r} (FMI 2.0 forbids setting it)"
+    initial = getattr(md_vars.get(name), "initial", None)
+    if v.causality in ("output", "local") and initial == "calculated":
+        return f"{what} {name!r} has initial=\"calculated\" (FMI 2.0 forbids setting its start value)"
+    return None
+
+
+def _gradient_reasons(problem: Problem, md: Any, gradient_mode: str | None) -> list[str]:
+    if gradient_mode != "sampled":
+        return []
+    n = int(getattr(md, "numberOfEventIndicators", 0) or 0) if md is not None else 0
+    if n:
+        return [f"the 'sampled' gradient does not handle state events, and the FMU has {n} event "
+                "indicator(s) (use a sampler without the local search, or gd with mode = \"discrete\")"]
+    return []
+
+
+def _cs_reasons(problem: Problem, iface: Any) -> list[str]:
+    if iface is None or getattr(problem.system, "interface", "me") != "cs":
+        return []
+    out = []
+    steps = np.diff(np.asarray(problem.times, dtype=float))
+    uniform = steps.size == 0 or bool(np.allclose(steps, steps[0], rtol=1e-9, atol=0.0))
+    if not getattr(iface, "canHandleVariableCommunicationStepSize", True) and not uniform:
+        out.append("the co-simulation FMU cannot handle a variable communication step size "
+                   "(canHandleVariableCommunicationStepSize=false) and the grid is not uniform")
+    fixed = getattr(iface, "fixedInternalStepSize", None)
+    if fixed and steps.size:
+        ratio = float(steps.min()) / float(fixed)
+        if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+            out.append(f"the co-simulation FMU steps internally by {float(fixed):g} s "
+                       f"(fixedInternalStepSize) and the grid step {float(steps.min()):g} s is not a "
+                       "whole multiple of it: the trace would not follow the inputs")
+    return out
+
+
+def unsupported(problem: Problem, *, gradient_mode: str | None = None) -> list[str]:
+    """Every reason the harness cannot run ``problem`` faithfully (empty: it can).
+
+    ``gradient_mode`` is the local search's gradient mode when the strategy has one (``"sampled"``
+    is refused on an FMU with event indicators: it does not differentiate through state events).
+    """
+    system = problem.system
+    md = _description(system)
+    iface = _interface(md, system)
+    md_vars = _md_variables(md)
+    out: list[str] = []
+    version = getattr(md, "fmiVersion", "2.0") if md is not None else "2.0"
+    if version != "2.0":
+        out.append(f"FMI version {version} (the harness supports FMI 2.0 only)")
+    if iface is not None and getattr(iface, "needsExecutionTool", False):
+        out.append("the FMU needs its execution tool (needsExecutionTool=true), which the harness "
+                   "does not start or check")
+    for name in problem.inputs.names:
+        v = system.variables.get(name)
+        if v is not None and v.type == "String":
+            out.append(f"input {name!r} is a String (FMI 2.0 String inputs cannot be searched)")
+        elif v is not None and v.type not in SETTABLE_TYPES:
+            out.append(f"input {name!r} is {v.type}; only Real inputs can be searched as signals")
+    for name in (*problem.initial.names, *problem.fixed_start):
+        why = _settable(name, system, md_vars, "start value")
+        if why:
+            out.append(why)
+    recorded = set(recorded_names(system))
+    missing = [n for n in signal_names(problem.requirement.formula) if n not in recorded]
+    if missing:
+        out.append(f"the requirement uses {', '.join(map(repr, missing))}, which the trace does not "
+                   "record (it records the FMU's states, outputs and inputs"
+                   + _skipped(system, missing) + ")")
+    out += _cs_reasons(problem, iface)
+    out += _gradient_reasons(problem, md, gradient_mode)
+    return out
+
+
+def _skipped(system: Any, names: Iterable[str]) -> str:
+    skipped = set(getattr(system, "skipped_outputs", ()))
+    hit = [n for n in names if n in skipped]
+    if not hit:
+        return ""
+    return "; only Real outputs are read: " + ", ".join(f"{n} is {system.variables[n].type}" for n in hit)
+
+
+def require_supported(problem: Problem, *, gradient_mode: str | None = None) -> None:
+    """Raise :class:`UnsupportedError` (one line, every reason) when :func:`unsupported` finds any."""
+    reasons = unsupported(problem, gradient_mode=gradient_mode)
+    if reasons:
+        raise UnsupportedError(getattr(problem.system, "name", "the FMU"), reasons)
+
+
+def notes(problem: Problem) -> list[str]:
+    """What is allowed but worth one line before the search (e.g. a horizon past ``stopTime``).
+
+    FMI 2.0 makes the DefaultExperiment's ``stopTime`` a default, not a limit: a longer horizon
+    is simulated, with a note, since the FMU's author may not have meant it to run that long.
+    """
+    md = _description(problem.system)
+    exp = getattr(md, "defaultExperiment", None) if md is not None else None
+    stop = getattr(exp, "stopTime", None) if exp is not None else None
+    out = []
+    try:
+        stop_f = float(stop) if stop is not None else None
+    except (TypeError, ValueError):
+        stop_f = None
+    horizon = float(problem.times[-1])
+    if stop_f is not None and horizon > stop_f * (1 + 1e-9):
+        out.append(f"{getattr(problem.system, 'name', 'the FMU')}: the horizon {horizon:g} s is past the "
+                   f"FMU's DefaultExperiment stopTime {stop_f:g} s (a default, not a limit, in FMI 2.0); "
+                   "simulating on")
+    return out

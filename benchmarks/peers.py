@@ -114,6 +114,17 @@ def staliro_run(problem: Any, optimizer_name: str, budget: int, seed: int,
             "wall_seconds": wall, "stop_reason": "falsified" if best < 0 else f"{budget} iterations"}
 
 
+#: The optional dependencies this benchmark needs: (module, what to install).
+OPTIONAL = (("staliro", "psy-taliro"),)
+
+
+def missing_dependencies() -> list[str]:
+    """The optional packages that are not importable (checked before any simulation runs)."""
+    import importlib.util
+
+    return [pkg for mod, pkg in OPTIONAL if importlib.util.find_spec(mod) is None]
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--spec", default=str(ROOT / "specs" / "steam_condenser.toml"))
@@ -126,6 +137,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--control-points", type=int, default=12, help="PSY-TaLiRo control points per input")
     ap.add_argument("--out", default=str(ROOT / "out" / "peers"))
     args = ap.parse_args(argv)
+    missing = missing_dependencies() if [p for p in args.peers.split(",") if p] else []
+    if missing:
+        sys.stderr.write(f"peers.py: error: the peer tools need {', '.join(missing)}, which is not installed: "
+                         'pip install -e ".[peers]"\n')
+        return 2
 
     from fmu_falsifier.budget import Budget
     from fmu_falsifier.campaign import Job, run_job, run_seed, summarize, table_markdown

@@ -89,13 +89,6 @@ def _cs_reasons(problem: Problem, iface: Any) -> list[str]:
     if not getattr(iface, "canHandleVariableCommunicationStepSize", True) and not uniform:
         out.append("the co-simulation FMU cannot handle a variable communication step size "
                    "(canHandleVariableCommunicationStepSize=false) and the grid is not uniform")
-    fixed = getattr(iface, "fixedInternalStepSize", None)
-    if fixed and steps.size:
-        ratio = float(steps.min()) / float(fixed)
-        if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
-            out.append(f"the co-simulation FMU steps internally by {float(fixed):g} s "
-                       f"(fixedInternalStepSize) and the grid step {float(steps.min()):g} s is not a "
-                       "whole multiple of it: the trace would not follow the inputs")
     return out
 
 

@@ -147,6 +147,8 @@ def class_margin(spec: Spec, problem: Problem) -> tuple[MarginEstimate | None, s
         margin = worst_case_margin(problem, parameterization=par)
     except (FalsifierError, ValueError) as exc:  # e.g. a co-simulation FMU cannot be linearized
         return None, "", str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    except (KeyError, IndexError) as exc:  # e.g. a nominal trace the FMU terminated early: an estimate
+        return None, "", f"the margin failed on this FMU ({type(exc).__name__}: {exc})"  # is not a verdict
     margin.space = name
     return margin, name, ""
 

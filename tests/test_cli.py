@@ -174,6 +174,41 @@ def test_run_text_output_is_quiet_and_parsable(tmp_path, linear):
     assert fields[0] == "held" and fields[1] == "lin/bound" and "simulations=3" in fields
 
 
+def test_method_typo_gets_a_suggestion(tmp_path, linear):
+    spec = linear_spec(tmp_path, linear, f"always ({linear[1].output_names[0]} < 1000000)", budget=3)
+    for command in ("run", "check"):
+        proc = cli(command, spec, "--method", "sa+dg")
+        assert_clean_error(proc, "unknown search method 'sa+dg' (did you mean 'sa+gd'?)")
+
+
+def test_isolate_is_a_flag_that_keeps_the_spec_path(tmp_path, linear):
+    spec = linear_spec(tmp_path, linear, f"always ({linear[1].output_names[0]} < 1000000)", budget=3)
+    for argv in (("run", "--isolate", spec), ("check", "--isolate", "--isolate-timeout", "20", spec)):
+        proc = cli(*argv, "--no-margin")
+        assert proc.returncode == 0, proc.stderr
+        assert proc.stdout.startswith("held\tlin/bound\t")
+
+
+def test_verdict_junit_and_artifacts_use_the_spec_name(tmp_path, linear):
+    spec = linear_spec(tmp_path, linear, f"always ({linear[1].output_names[0]} < -1000000)", name="named")
+    other = spec.rename(tmp_path / "file_stem.toml")
+    proc = cli("check", other, "--junit", tmp_path / "j.xml", "--out", tmp_path / "out", "--no-margin")
+    assert proc.returncode == 1, proc.stderr
+    assert proc.stdout.startswith("FALSIFIED\tnamed/bound\t")
+    assert (tmp_path / "out" / "named" / "bound" / "counterexample.csv").is_file()
+    assert 'name="named"' in (tmp_path / "j.xml").read_text()
+
+
+def test_horizon_past_stop_time_is_one_note(tmp_path, linear):
+    stop = float(linear[1].description.defaultExperiment.stopTime)
+    spec = linear_spec(tmp_path, linear, f"always ({linear[1].output_names[0]} < 1000000)", budget=2)
+    spec.write_text(spec.read_text().replace("horizon = 2.0", f"horizon = {stop + 2:g}"))
+    proc = cli("run", spec, "--no-margin")
+    assert proc.returncode == 0, proc.stderr
+    notes = [ln for ln in proc.stderr.splitlines() if "stopTime" in ln]
+    assert len(notes) == 1 and notes[0].startswith("fmu-falsify: note: ") and "not a limit" in notes[0]
+
+
 def test_check_exit_codes_and_junit(tmp_path, linear):
     junitparser = pytest.importorskip("junitparser")
     y = linear[1].output_names[0]

@@ -182,6 +182,13 @@ def test_check_refuses_an_unrecorded_requirement_before_searching(shipped_fmus, 
     assert proc.stdout == "" and "<error" in junit.read_text()
 
 
+def test_experiment_refuses_before_running_a_campaign(shipped_fmus, tmp_path):
+    spec = tank_spec(tmp_path, shipped_fmus, "always (overflowed < 1)")
+    proc = cli("experiment", spec, "--methods", "ur", "--runs", "1", "--out", tmp_path / "exp")
+    assert proc.returncode == 2 and "not supported for this run" in proc.stderr, proc.stderr
+    assert not (tmp_path / "exp").exists()
+
+
 # -- docs and benchmarks defects ----------------------------------------------------------------------
 
 def test_getting_started_json_counts_match_a_real_run(shipped_fmus):

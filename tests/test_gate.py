@@ -139,14 +139,17 @@ def test_stop_on_margin_stops_the_search_and_says_so(shipped_fmus):
     assert not v.stopped_on_margin and v.result.simulations == 4
 
 
-def test_check_prints_the_class_margin_and_the_early_stop(shipped_fmus):
+def test_check_prints_the_class_margin_and_the_early_stop(shipped_fmus, tmp_path):
+    junit = tmp_path / "junit.xml"
     proc = cli("check", "specs/steam_condenser_arch2.toml", "--method", "ur", "--max-sims", "4",
-               "--stop-on-margin", "0.01")
+               "--stop-on-margin", "0.01", "--junit", junit)
     assert proc.returncode == 0, proc.stderr
     line = proc.stdout.strip()
     assert line.startswith("held\tsteam_condenser_arch2/pressure")
     assert "worst_case_margin=0.020" in line and "over Fs: 20 pieces of 1.75 s" in line
     assert "stopped_on_margin=yes" in line and "simulations=1\t" in line
+    xml = junit.read_text()
+    assert 'name="worst_case_input_class" value="Fs: 20 pieces of 1.75 s"' in xml
 
 
 # -- terminateSimulation and refusals through the CLI ----------------------------------------------------

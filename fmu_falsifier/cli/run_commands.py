@@ -134,6 +134,12 @@ def _case(spec: Spec, suite: str, req: str, doc: dict[str, Any]) -> CaseOutcome:
         props["counterexample"] = doc["counterexample"]
     if doc.get("artifacts"):
         props["artifacts"] = doc["artifacts"]
+    m = doc.get("margin")
+    if m:
+        props["worst_case_margin"] = f"{m['estimate']}"
+        props["worst_case_input_class"] = str(m.get("input_class") or m["space"])
+    if doc.get("termination"):
+        props["termination"] = doc["termination"]
     rob, tc = doc.get("robustness"), doc.get("critical_time")
     if not doc["falsified"]:
         details = (f"held within budget: best robustness {rob}, {doc['simulations']} simulations "

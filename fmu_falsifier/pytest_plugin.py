@@ -159,7 +159,9 @@ class Verdict:
             props.append(("counterexample", str(self.artifacts.counterexample)))
         if self.artifacts.best_input is not None:
             props.append(("best_input", str(self.artifacts.best_input)))
-        if self.margin is not None:
+        if self.falsified:
+            pass   # the margin describes a requirement that held
+        elif self.margin is not None:
             props += [("worst_case_margin", self.margin.estimate),
                       ("worst_case_vertex_robustness", self.margin.vertex_robustness),
                       ("worst_case_input_class", self.found.input_class)]

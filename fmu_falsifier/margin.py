@@ -133,7 +133,9 @@ def worst_case_margin(problem: Problem, *, around: Candidate | None = None, para
 
     ``parameterization`` (a bound :class:`~fmu_falsifier.parameterization.Parameterization`)
     restricts the inputs to the sampler's family; without it, every input sample on the grid is
-    free (the most general input the problem admits). Costs two simulations.
+    free (the most general input the problem admits). The searched start values vary too: states
+    through the linearization, parameters by one extra simulation each. Costs two simulations
+    (plus one per searched parameter).
 
     Refused (:class:`~fmu_falsifier.errors.FalsifierError`) for an FMU whose discrete states the
     sampled gradient can differentiate (a sampled controller, :mod:`fmu_falsifier.gradient_modes`): the
@@ -157,8 +159,18 @@ def worst_case_margin(problem: Problem, *, around: Candidate | None = None, para
         nominal_robustness=lw.nominal_robustness, estimate=lw.estimate, vertex_robustness=float(ev.value),
         vertex=lw.vertex, vertex_evaluation=ev, critical_time=lw.critical_time,
         critical_predicate=lw.critical_predicate,
-        space="free-form input on the grid" if parameterization is None else "sampler parameterization",
+        space=margin_space(problem, parameterization),
         seconds=time.perf_counter() - t0)
+
+
+def margin_space(problem: Problem, parameterization=None) -> str:
+    """What the margin ranges over, in words: the inputs' class and the searched start values."""
+    parts = []
+    if problem.inputs.names:
+        parts.append("free-form input on the grid" if parameterization is None else "sampler parameterization")
+    if problem.initial.names:
+        parts.append("searched start values " + ", ".join(problem.initial.names))
+    return " and ".join(parts) or "nothing searched"
 
 
 def linearized_worst_case(problem: Problem, cand: Candidate, tr, *, parameterization=None,
@@ -187,10 +199,10 @@ def linearized_worst_case(problem: Problem, cand: Candidate, tr, *, parameteriza
     M, N = rk4_step_jacobians(tr.stages, nx, n - 1)
     lo_w = problem.inputs.lower[:, None] - cand.w
     hi_w = problem.inputs.upper[:, None] - cand.w
-    Jtheta = None
+    Jtheta = Jx = None
     if parameterization is not None:
         theta0 = cand.params if cand.params is not None else parameterization.nominal()
-        Jtheta = _param_jacobian(parameterization, theta0)  # (nu, n, d)
+        Jtheta, Jx = _param_jacobian(parameterization, theta0)  # (nu, n, d), (m, d)
         lo_t, hi_t = parameterization.lower - theta0, parameterization.upper - theta0
         acc = np.zeros((P, n, Jtheta.shape[2]))
     else:
@@ -230,9 +242,16 @@ def linearized_worst_case(problem: Problem, cand: Candidate, tr, *, parameteriza
             worst_max += np.maximum(c * lo_w[None, None, :, k], c * hi_w[None, None, :, k]).sum(axis=2)
         else:
             acc += c @ Jtheta[:, k, :]
+    xcoef = _start_coefficients(problem, cand, tr, Lam, preds, values)  # (P, n, m): ∂r_i(t_j)/∂x0_m
     if Jtheta is not None:
+        acc += xcoef @ Jx
         worst_min = np.minimum(acc * lo_t, acc * hi_t).sum(axis=2)
         worst_max = np.maximum(acc * lo_t, acc * hi_t).sum(axis=2)
+    else:
+        lo_x = problem.initial.lower - cand.x0
+        hi_x = problem.initial.upper - cand.x0
+        worst_min += np.minimum(xcoef * lo_x, xcoef * hi_x).sum(axis=2)
+        worst_max += np.maximum(xcoef * lo_x, xcoef * hi_x).sum(axis=2)
     names = {id(p): f"__margin_{i}" for i, p in enumerate(preds)}
     subst = _substitute(formula, names)
     worst_sig = {}
@@ -243,7 +262,8 @@ def linearized_worst_case(problem: Problem, cand: Candidate, tr, *, parameteriza
     i_star = int(est.critical_predicate.lhs.name.split("_")[-1]) if est.critical_predicate is not None else 0
     j_star = int(est.critical_index) if est.critical_index is not None else n - 1
     minimize = True in pol.get(id(preds[i_star]), {True})
-    vertex = _vertex(problem, cand, M, N, terminal, i_star, j_star, minimize, parameterization, Jtheta)
+    vertex = _vertex(problem, cand, M, N, terminal, i_star, j_star, minimize, parameterization,
+                     (Jtheta, Jx), xcoef[i_star, j_star] if preds else np.zeros(len(cand.x0)))
     return LinearizedWorstCase(nominal, float(est.value), vertex,
                                None if est.critical_time is None else float(est.critical_time),
                                str(preds[i_star]) if preds else None)
@@ -255,16 +275,45 @@ def _signals_of(p: Predicate) -> set[str]:
     return set(signal_names(p))
 
 
-def _param_jacobian(par, theta0: np.ndarray, rel: float = 1e-6) -> np.ndarray:
-    """dw/dθ on the grid by central differences of the parameterization (no simulation)."""
-    J = np.zeros(par.candidate(theta0).w.shape + (len(theta0),))
-    for m, _, dw, dtheta in parameter_differences(par, theta0, rel):
+def _param_jacobian(par, theta0: np.ndarray, rel: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+    """dw/dθ on the grid and dx0/dθ by central differences of the parameterization (no simulation)."""
+    c0 = par.candidate(theta0)
+    J = np.zeros(c0.w.shape + (len(theta0),))
+    Jx = np.zeros((len(c0.x0), len(theta0)))
+    for m, dx, dw, dtheta in parameter_differences(par, theta0, rel):
         J[:, :, m] = dw / dtheta
-    return J
+        Jx[:, m] = dx / dtheta
+    return J, Jx
 
 
-def _vertex(problem, cand, M, N, terminal, i_star, j, minimize, par, Jtheta) -> Candidate:
-    """The box vertex that extremizes the linearized predicate i* at sample j."""
+def _start_coefficients(problem, cand, tr, Lam, preds, values, rel: float = 1e-6) -> np.ndarray:
+    """∂r_i(t_j)/∂x0_m for every predicate i, sample j and searched start value m, shape (P, n, m).
+
+    A searched state takes its row of the backward sweep's Λ (exact for the RK4 step). A searched
+    parameter is not a state, so the linearization says nothing about it: its column is a forward
+    difference of the predicate signals over one extra simulation (step ``rel`` times the larger of
+    the box width and the value).
+    """
+    P, n = len(preds), len(tr.times)
+    out = np.zeros((P, n, len(problem.initial.ranges)))
+    for m, r in enumerate(problem.initial.ranges):
+        if r.name in tr.state_names:
+            out[:, :, m] = Lam[:, :, tr.state_names.index(r.name)]
+            continue
+        h = rel * max(r.upper - r.lower, abs(float(cand.x0[m])), 1e-12)
+        x0 = cand.x0.copy()
+        x0[m] = x0[m] + h if x0[m] + h <= r.upper else x0[m] - h
+        step = float(x0[m] - cand.x0[m])
+        sig = problem.simulate(Candidate(x0, cand.w, cand.params, origin="margin-probe")).signals()
+        for i, p in enumerate(preds):
+            out[i, :, m] = (predicate_signal(p, sig, n) - values[i]) / step
+    return out
+
+
+def _vertex(problem, cand, M, N, terminal, i_star, j, minimize, par, jacobians, dx) -> Candidate:
+    """The box vertex that extremizes the linearized predicate i* at sample j (``dx``: its
+    sensitivity to the searched start values)."""
+    Jtheta, Jx = jacobians
     lx, lu = terminal(j)
     lam = lx[i_star]
     c = np.zeros_like(cand.w)
@@ -276,8 +325,10 @@ def _vertex(problem, cand, M, N, terminal, i_star, j, minimize, par, Jtheta) -> 
     if par is None:
         w = np.where(sign * c > 0, problem.inputs.lower[:, None], problem.inputs.upper[:, None])
         w = np.where(c == 0, cand.w, w)
-        return Candidate(cand.x0, w, origin="margin-vertex")
-    ct = np.einsum("uk,ukd->d", c, Jtheta)
+        x0 = np.where(sign * dx > 0, problem.initial.lower, problem.initial.upper)
+        x0 = np.where(dx == 0, cand.x0, x0)
+        return Candidate(x0, w, origin="margin-vertex")
+    ct = np.einsum("uk,ukd->d", c, Jtheta) + dx @ Jx
     theta0 = cand.params if cand.params is not None else par.nominal()
     theta = np.where(sign * ct > 0, par.lower, np.where(sign * ct < 0, par.upper, theta0))
     return par.candidate(theta, origin="margin-vertex")

@@ -1,7 +1,7 @@
 """PNG plots of a falsification run (matplotlib, Agg backend: no display needed).
 
 * ``inputs.png``: each searched input of the best (or falsifying) candidate against time, as the
-  held signal the FMU saw, with its range.
+  held signal the FMU saw, with its range (not written when the spec searches no input).
 * ``signals.png``: each signal the requirement reads, with the thresholds of its predicates
   (and both sides of comparisons between expressions), the critical time marked.
 * ``search.png``: the robustness of every simulation of the search, the best so far, and zero.
@@ -206,19 +206,36 @@ def plot_run(directory: str | Path, problem: Problem, result: Result) -> dict[st
     name = problem.name or problem.requirement.name
     verdict = "falsified" if result.falsified else "not falsified"
     best = result.best
-    if best is not None:
+    if best is not None and problem.inputs.names:  # no input searched: signals.png shows every output
         out["inputs"] = plot_inputs(d / "inputs.png", problem.times, problem.inputs.names, best.candidate.w,
                                     problem.inputs.lower, problem.inputs.upper,
                                     title=f"{name}: {'falsifying' if result.falsified else 'best'} input "
                                           f"({verdict})")
-        if best.trace is not None:
-            out["signals"] = plot_signals(d / "signals.png", best.trace, problem.requirement.formula,
-                                          best.robustness, title=f"{name}: {problem.requirement.text}")
+    if best is not None and best.trace is not None:
+        out["signals"] = plot_signals(d / "signals.png", best.trace, problem.requirement.formula,
+                                      best.robustness, title=f"{name}: {problem.requirement.text}"
+                                      + _start_text(problem, best.candidate),
+                                      signals=None if problem.inputs.names else
+                                      _outputs_first_read(problem, best.trace))
     if result.history:
         out["search"] = plot_history(d / "search.png", result.history,
                                      title=f"{name}: {result.method}, {result.simulations} simulations, "
                                            f"{verdict}")
     return out
+
+
+def _start_text(problem: Problem, candidate: Any) -> str:
+    """`` from x0=0.5, mu=1.2``: the searched start values of the plotted candidate."""
+    values = problem.initial.as_dict(candidate.x0)
+    return (" from " + ", ".join(f"{k}={v:.6g}" for k, v in values.items())) if values else ""
+
+
+def _outputs_first_read(problem: Problem, trace: Trace) -> list[str]:
+    """Every output, those the requirement reads first (the figure of an FMU without inputs)."""
+    from .stl import ast
+
+    read = [s for s in ast.signal_names(problem.requirement.formula) if s in trace]
+    return read + [o for o in trace.output_names if o not in read]
 
 
 def _finite(v: Any) -> float | None:

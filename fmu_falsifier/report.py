@@ -14,6 +14,13 @@ time the value changes, two rows: the old value and then the new one::
 
 ``fmpy.simulate_fmu(fmu, input=fmpy.read_csv(path))`` therefore replays the counterexample, and
 :func:`read_counterexample` reads it back onto the grid (the value *after* a step at a grid time).
+An FMU without inputs gets a CSV with the ``time`` column only.
+
+The start values travel beside the CSV, in ``counterexample.start.json`` (:func:`start_file`): one
+JSON object, variable name to number, of every start value the harness set (the spec's fixed
+ones and the searched ones), usable as is as ``fmpy.simulate_fmu(..., start_values=...)``::
+
+    {"x0": -0.8125, "x1": 1.0, "mu": 1.5}
 """
 
 from __future__ import annotations
@@ -41,6 +48,8 @@ if TYPE_CHECKING:
 RESULT_FILE = "result.json"
 COUNTEREXAMPLE_FILE = "counterexample.csv"
 BEST_INPUT_FILE = "best-input.csv"
+#: The start values of a counterexample ``X.csv`` are in ``X.start.json`` beside it.
+START_SUFFIX = ".start.json"
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -92,6 +101,35 @@ def read_counterexample(path: str | Path, names: Sequence[str], times: np.ndarra
                           f"expected time,{','.join(names)}")
     table.require_span(float(times[0]), float(times[-1]))
     return table.sample(times, names)
+
+
+def start_file(csv_path: str | Path) -> Path:
+    """Where the start values of the counterexample CSV ``csv_path`` are: ``X.csv`` → ``X.start.json``."""
+    p = Path(csv_path)
+    return p.with_name(p.stem + START_SUFFIX)
+
+
+def write_start_values(path: str | Path, values: dict[str, float]) -> Path:
+    """Write start values as one JSON object (name → number): fmpy's ``start_values`` as is."""
+    return write_json(Path(path), {k: float(v) for k, v in values.items()})
+
+
+def read_start_values(path: str | Path) -> dict[str, float]:
+    """Read a start-values file; :class:`SignalError` naming the file and what was expected."""
+    import json
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise SignalError(f"{path}: no such start-values file") from None
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise SignalError(f"{path}: not a JSON start-values file ({exc})") from None
+    if not isinstance(data, dict):
+        raise SignalError(f"{path}: expected a JSON object of start values such as {{\"x0\": 1.5}}, "
+                          f"found {type(data).__name__}")
+    bad = [k for k, v in data.items() if isinstance(v, bool) or not isinstance(v, (int, float))]
+    if bad:
+        raise SignalError(f"{path}: start value {bad[0]!r} is {data[bad[0]]!r}; expected a number")
+    return {k: float(v) for k, v in data.items()}
 
 
 def inline_counterexample(times: np.ndarray, names: Sequence[str], w: np.ndarray) -> dict[str, list[float]]:
@@ -150,17 +188,21 @@ RUN_SUMMARY_KEYS = ("falsified", "robustness", "critical_time", "critical_predic
 
 
 def run_document(result: Result, *, spec: str | Path, requirement: str, seed: int | None,
-                 margin: Any = None) -> dict[str, Any]:
+                 margin: Any = None, problem: Problem | None = None) -> dict[str, Any]:
     """The ``fmu-falsify run --json`` document of one requirement; campaign rows are made from it too.
 
     ``counterexample`` is ``None`` here: the caller says where it went (a CSV path, or
-    :func:`inline_counterexample`). ``margin`` is a worst-case margin result (or ``None``).
+    :func:`inline_counterexample`). ``margin`` is a worst-case margin result (or ``None``). With
+    ``problem``, ``start`` holds every start value of the best candidate (fixed and searched, as
+    fmpy's ``start_values``) and ``searched_start`` the names of the searched ones.
     """
     summary = result.summary()
     doc: dict[str, Any] = {k: summary.get(k) for k in RUN_SUMMARY_KEYS}
     doc.update(requirement=requirement, spec=str(spec), method=result.method, seed=seed,
                confirmed_robustness=result.confirmed_robustness, counterexample=None,
                margin=None if margin is None else margin.summary(), unconfirmed=_unconfirmed(result))
+    if problem is not None and result.best is not None:
+        doc.update(start=problem.start_values(result.best.candidate), searched_start=list(problem.initial.names))
     return doc
 
 
@@ -181,6 +223,7 @@ def result_document(spec: Spec, requirement: str, problem: Problem, result: Resu
                 "sha256": getattr(problem.system, "sha256", None)},
         "versions": versions(),
         "start": start,
+        "searched_start": list(problem.initial.names),
         "inputs": list(problem.inputs.names),
         "unconfirmed": _unconfirmed(result),
         "history": [[h.index, json_float(h.value), json_float(h.best), round(h.seconds, 4), h.origin]
@@ -198,6 +241,7 @@ class Artifacts:
     result: Path
     counterexample: Path | None = None
     best_input: Path | None = None
+    start: Path | None = None
     plots: dict[str, Path] = field(default_factory=dict)
     document: dict[str, Any] = field(default_factory=dict)
 
@@ -223,6 +267,8 @@ def write_artifacts(out_dir: str | Path, spec: Spec, requirement: str, problem: 
     if best is not None:
         name = COUNTEREXAMPLE_FILE if result.falsified else BEST_INPUT_FILE
         path = write_counterexample(d / name, problem.times, problem.inputs.names, best.candidate.w)
+        art.start = write_start_values(start_file(path), problem.start_values(best.candidate))
+        doc["start_file"] = art.start.name
         if result.falsified:
             art.counterexample = path
             doc["counterexample"] = name

@@ -73,7 +73,8 @@ class InputSpace:
 
     def nominal(self) -> np.ndarray:
         """The constant nominal signal of every input, shape ``(nw, n)``."""
-        return np.repeat(np.array([[r.start] for r in self.inputs], dtype=float), len(self.times), axis=1)
+        starts = np.array([r.start for r in self.inputs], dtype=float).reshape(len(self.inputs), 1)
+        return np.repeat(starts, len(self.times), axis=1)  # shape (0, n) when there is no input
 
     def constant(self, values: dict[str, float] | list[float]) -> np.ndarray:
         vals = [values[n] for n in self.names] if isinstance(values, dict) else list(values)

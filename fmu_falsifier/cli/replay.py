@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..errors import SignalError
-from ..report import RESULT_FILE, read_counterexample, robustness_document
+from ..report import RESULT_FILE, read_counterexample, read_start_values, robustness_document, start_file
 from .arguments import add_isolate_option, assignments, number
 from .output import EXIT_OK, print_json, stdout
 from .robustness import robustness_line
@@ -32,18 +32,46 @@ def check_in_ranges(path: str, problem: Any, w: np.ndarray) -> None:
                               f"outside the spec's range [{lo[i]:g}, {hi[i]:g}]")
 
 
-def replay_start(args: argparse.Namespace, result_file: Path) -> dict[str, float]:
-    """Searched start values: ``--start``, else those of a ``result.json`` beside the CSV."""
+def replay_start(args: argparse.Namespace, csv_path: Path) -> tuple[dict[str, float], str]:
+    """Start values and where they came from: ``--start-file``, else ``X.start.json`` beside the CSV
+    ``X.csv``, else the ``start`` of a ``result.json`` beside it; ``--start NAME=VALUE`` on top."""
     start: dict[str, float] = {}
-    if result_file.is_file():
+    source = ""
+    beside = start_file(csv_path)
+    if args.start_file:
+        start.update(read_start_values(args.start_file))
+        source = args.start_file
+    elif beside.is_file():
+        start.update(read_start_values(beside))
+        source = str(beside)
+    elif csv_path.with_name(RESULT_FILE).is_file():
+        result_file = csv_path.with_name(RESULT_FILE)
         try:
             stored = json.loads(result_file.read_text(encoding="utf-8")).get("start", {})
             start.update({k: float(v) for k, v in stored.items() if isinstance(v, (int, float))})
+            source = str(result_file)
         except (OSError, ValueError, AttributeError):
             pass
     for n, v in assignments("--start", args.start):
         start[n] = number("--start", n, v)
-    return start
+        source = source or "--start"
+    return start, source
+
+
+def searched_start(path: str, problem: Any, start: dict[str, float], source: str) -> np.ndarray:
+    """The searched start values of a counterexample, checked: none missing (the FMU's defaults
+    would replay another trajectory), none outside the spec's box."""
+    missing = [r.name for r in problem.initial.ranges if r.name not in start]
+    if missing:
+        where = f"{source} has no value for them" if source else f"no {start_file(path).name} beside it"
+        raise SignalError(f"{path}: the spec searches start value(s) {', '.join(missing)} but {where}; "
+                          f"pass --start-file FILE or --start NAME=VALUE")
+    for r in problem.initial.ranges:
+        v = start[r.name]
+        if not r.lower - 1e-9 * max(1.0, abs(r.lower)) <= v <= r.upper + 1e-9 * max(1.0, abs(r.upper)):
+            raise SignalError(f"{source or path}: start value {r.name} = {v:g} lies outside the spec's range "
+                              f"[{r.lower:g}, {r.upper:g}]")
+    return np.array([start[r.name] for r in problem.initial.ranges], dtype=float)
 
 
 def _plot(path: str, spec: Spec, trace: Any, requirement: str, rob: Any, source: str) -> None:
@@ -63,8 +91,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
     problem = spec.problem(names[0])
     w = read_counterexample(args.counterexample, problem.inputs.names, problem.times)
     check_in_ranges(args.counterexample, problem, w)
-    start = replay_start(args, Path(args.counterexample).with_name(RESULT_FILE))
-    x0 = np.array([start.get(r.name, r.start) for r in problem.initial.ranges], dtype=float)
+    start, source = replay_start(args, Path(args.counterexample))
+    x0 = searched_start(args.counterexample, problem, start, source)
     trace = problem.simulate(Candidate(x0, w, origin="replay"), spec.confirmation)
     results = {n: stl.robustness(spec.requirement(n).requirement().formula, trace) for n in names}
     worst = min(results, key=lambda n: float(results[n].value))
@@ -73,13 +101,16 @@ def cmd_replay(args: argparse.Namespace) -> int:
     if args.json:
         per = {n: {**robustness_document(r), "falsified": float(r.value) < 0} for n, r in results.items()}
         print_json({**per[worst], "falsified": any(p["falsified"] for p in per.values()),
-                    "requirement": worst, "requirements": per,
+                    "requirement": worst, "requirements": per, "start": problem.start_values(
+                        Candidate(x0, w)), "start_file": source or None,
                     "solver": {"solver": spec.confirmation.solver, "rtol": spec.confirmation.rtol,
                                "atol": spec.confirmation.atol}})
     else:
+        values = ",".join(f"{k}={v:.6g}" for k, v in problem.initial.as_dict(x0).items())
+        started = f"\tstart={values}" if values else ""
         for n, r in results.items():
             verdict = "FALSIFIED" if float(r.value) < 0 else "held"
-            stdout().write(f"{verdict}\t{spec.name}/{n}\t{robustness_line(r)}\n")
+            stdout().write(f"{verdict}\t{spec.name}/{n}\t{robustness_line(r)}{started}\n")
     return EXIT_OK
 
 
@@ -89,6 +120,8 @@ def register(sub: Any, common: argparse.ArgumentParser) -> None:
     p.add_argument("counterexample", metavar="COUNTEREXAMPLE.csv")
     p.add_argument("--requirement", action="append", metavar="NAME", help="only this requirement")
     p.add_argument("--start", action="append", metavar="NAME=VALUE", help="a searched start value")
+    p.add_argument("--start-file", metavar="FILE",
+                   help="the counterexample's start values (default: X.start.json beside X.csv)")
     p.add_argument("--json", action="store_true")
     p.add_argument("--plot", metavar="FILE", help="PNG of the requirement's signals")
     add_isolate_option(p)

@@ -57,10 +57,12 @@ def run_one(spec: Spec, requirement: str, args: argparse.Namespace, out: str | N
         why = f"; the first failed with: {first}" if first else ""
         raise FalsifierError(f"{spec.path}: requirement {requirement!r}: none of the {result.simulations} "
                              f"simulation(s) succeeded{why}")
-    doc = run_document(result, spec=spec.path, requirement=requirement, seed=seed, margin=margin)
+    doc = run_document(result, spec=spec.path, requirement=requirement, seed=seed, margin=margin,
+                       problem=problem)
     if out is not None:
         art = write_artifacts(out, spec, requirement, problem, result)
         doc["counterexample"] = str(art.counterexample) if art.counterexample else None
+        doc["start_file"] = str(art.start) if art.counterexample and art.start else None  # X.start.json
         doc["artifacts"] = str(art.directory)
     elif result.falsified:
         doc["counterexample"] = inline_counterexample(problem.times, problem.inputs.names, result.best.candidate.w)
@@ -89,6 +91,7 @@ def verdict_line(doc: dict[str, Any]) -> str:
         parts.append(f"confirmed={doc['confirmed_robustness']:.6g}")
     if doc.get("critical_time") is not None:
         parts.append(f"critical_time={doc['critical_time']:g}")
+    parts.extend(start_part(doc))
     parts.append(f"simulations={doc['simulations']}")
     parts.append(f"seconds={doc['wall_seconds']:.1f}")
     cex = doc.get("counterexample")
@@ -106,6 +109,13 @@ def verdict_line(doc: dict[str, Any]) -> str:
         parts.append(f"worst_case_margin={m['estimate']:.6g} (vertex simulated: {m['vertex_robustness']:.6g}"
                      + ("; holds with room to spare" if m["holds_with_room"] else "") + ")")
     return "\t".join(parts)
+
+
+def start_part(doc: dict[str, Any]) -> list[str]:
+    """``start=x0=0.5,mu=1.2``: the searched start values of the best candidate (none searched: nothing)."""
+    start, searched = doc.get("start") or {}, doc.get("searched_start") or []
+    values = [f"{n}={start[n]:.6g}" for n in searched if n in start]
+    return ["start=" + ",".join(values)] if values else []
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -141,6 +151,8 @@ def _case(spec: Spec, suite: str, req: str, doc: dict[str, Any]) -> CaseOutcome:
         props["counterexample"] = doc["counterexample"]
     if doc.get("artifacts"):
         props["artifacts"] = doc["artifacts"]
+    if start_part(doc):
+        props["start"] = start_part(doc)[0].removeprefix("start=")
     rob, tc = doc.get("robustness"), doc.get("critical_time")
     if not doc["falsified"]:
         details = (f"held within budget: best robustness {rob}, {doc['simulations']} simulations "

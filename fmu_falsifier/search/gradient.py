@@ -221,7 +221,7 @@ class _FreeForm:
         if dw is None:
             return None
         new = Candidate(p.initial.project(cand.x0 - h * dx), p.inputs.project(cand.w - h * dw), origin=gd.name)
-        moved = max(np.abs(new.w - cand.w).max(initial=0.0) / max(self.w_width.max(), 1e-300),
+        moved = max(np.abs(new.w - cand.w).max(initial=0.0) / max(self.w_width.max(initial=1.0), 1e-300),
                     np.abs(new.x0 - cand.x0).max(initial=0.0) / max(self.x_width.max(initial=1.0), 1e-300))
         return new, moved
 

@@ -78,6 +78,9 @@ def _validate(path: Path, text: str, data: dict[str, Any], system: Any, opener: 
     confirmation = _sim_options(c, data, "confirmation", TIGHT)
     inputs = _inputs(c, data, system, grid, horizon)
     fixed, searched = _start_values(c, data, system)
+    if system is not None and not inputs and not searched:
+        c.add("", None, "nothing to search: add [inputs.NAME] table(s), or [lower, upper] ranges under "
+              "[initial] or [parameters]")
     variables = tuple(system.variable_names) if system is not None else None
     requirements = _requirements(c, data, variables, horizon, grid)
     markers = _markers(c, data)
@@ -167,8 +170,6 @@ def _inputs(c: Checker, data: dict[str, Any], system: Any, grid: float | None,
     inputs_known: tuple[str, ...] = tuple(system.input_names) if system is not None else ()
     variables: tuple[str, ...] = tuple(system.variable_names) if system is not None else ()
     inputs_table = c.table("", data, "inputs")
-    if "inputs" not in data:
-        c.add("", None, "missing [inputs.NAME] table(s): the inputs to search")
     for iname, idata in inputs_table.items():
         tname = f"inputs.{iname}"
         if not isinstance(idata, dict):

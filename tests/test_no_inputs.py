@@ -1,0 +1,137 @@
+"""FMUs without inputs (issue 13, item 3): a spec that searches only start values, through the real CLI.
+
+VanDerPol has no inputs (states x0, x1; tunable parameter mu); the Thermostat has an input that a
+spec may leave out (it keeps its start value) and search only the room's initial temperature.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+VDP = ROOT / "specs" / "vanderpol.toml"
+
+
+def cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "fmu_falsifier.cli", *map(str, args)], cwd=cwd or ROOT,
+                          capture_output=True, text=True, timeout=600)
+
+
+def one_error_line(proc: subprocess.CompletedProcess) -> str:
+    assert proc.returncode == 2, (proc.returncode, proc.stdout, proc.stderr)
+    assert "Traceback" not in proc.stderr, proc.stderr
+    lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("fmu-falsify: error: ")]
+    assert len(lines) == 1, proc.stderr
+    return lines[0]
+
+
+def thermostat_spec(tmp_path: Path, shipped_fmus: Path) -> Path:
+    """The Thermostat with its input T_amb not named (it keeps 10 degC): only T(0) is searched."""
+    p = tmp_path / "thermostat_initial.toml"
+    p.write_text(f'''name = "thermostat_initial"
+fmu = "{shipped_fmus / 'Thermostat.fmu'}"
+horizon = 10.0
+grid = 0.05
+[initial]
+T = [10.0, 25.0]
+[requirements.warm]
+formula = "always[2,10] (T >= 17)"
+[search]
+method = "ur"
+[budget]
+max_simulations = 30
+''', encoding="utf-8")
+    return p
+
+
+def test_run_json_names_the_searched_start_values(shipped_fmus):
+    proc = cli("run", VDP, "--requirement", "within_2_1", "--max-sims", "15", "--json")
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(proc.stdout)
+    assert doc["falsified"] is False and doc["simulations"] == 15
+    assert doc["searched_start"] == ["x0", "x1", "mu"]
+    assert set(doc["start"]) == {"x0", "x1", "mu"}
+    assert -1.0 <= doc["start"]["x0"] <= 1.0 and 0.5 <= doc["start"]["mu"] <= 1.5
+    m = doc["margin"]
+    assert m is not None and "searched start values x0, x1, mu" in m["space"]
+    assert isinstance(m["estimate"], float) and isinstance(m["vertex_robustness"], float)
+
+
+def test_check_with_junit_and_out_writes_every_artifact(shipped_fmus, tmp_path):
+    junit, out = tmp_path / "report.xml", tmp_path / "out"
+    proc = cli("check", VDP, "--junit", junit, "--out", out, "--max-sims", "20")
+    assert proc.returncode == 1, (proc.stdout, proc.stderr)        # within_2 is falsified
+    assert "Traceback" not in proc.stderr
+    lines = dict(ln.split("\t", 2)[1:] for ln in proc.stdout.splitlines())
+    assert "start=x0=" in lines["vanderpol/within_2"] and ",mu=" in lines["vanderpol/within_2"]
+    root = ET.parse(junit).getroot()
+    assert root.get("tests") == "2" and root.get("failures") == "1" and root.get("errors") == "0"
+    props = {p.get("name"): p.get("value") for p in root.iter("property")}
+    assert props["start"].startswith("x0=")
+    for req in ("within_2", "within_2_1"):
+        d = out / "vanderpol" / req
+        names = {p.name for p in d.iterdir()}
+        assert {"result.json", "signals.png", "search.png"} <= names, names
+        assert "inputs.png" not in names                               # no input: no input figure
+        doc = json.loads((d / "result.json").read_text())
+        assert doc["inputs"] == [] and doc["searched_start"] == ["x0", "x1", "mu"]
+        assert doc["plots"] == {"signals": "signals.png", "search": "search.png"}
+    cex = out / "vanderpol" / "within_2" / "counterexample.csv"
+    assert cex.read_text().splitlines()[0] == "time"                   # the time column only
+
+
+@pytest.mark.parametrize("method", ["ur", "sa", "gd", "ur+gd", "sa+gd", "cmaes", "cmaes+gd"])
+def test_every_method_searches_start_values_only(shipped_fmus, method):
+    proc = cli("run", VDP, "--requirement", "within_2", "--method", method, "--max-sims", "25",
+               "--no-margin", "--json")
+    assert proc.returncode == 0, (method, proc.stderr)
+    doc = json.loads(proc.stdout)
+    assert doc["simulations"] <= 25 and doc["robustness"] is not None
+    assert doc["method"] == method and set(doc["start"]) == {"x0", "x1", "mu"}
+
+
+def test_gradient_descent_moves_the_initial_states(shipped_fmus):
+    """gd over start values only: the costate λ(0) steps x0, x1 (the nominal start is not the answer)."""
+    proc = cli("run", VDP, "--requirement", "within_2", "--method", "gd", "--max-sims", "25",
+               "--no-margin", "--json")
+    doc = json.loads(proc.stdout)
+    assert doc["linearizations"] >= 1
+    assert (doc["start"]["x0"], doc["start"]["x1"]) != (0.0, 0.0)
+
+
+def test_experiment_runs_without_inputs(shipped_fmus, tmp_path):
+    proc = cli("experiment", VDP, "--methods", "ur,gd", "--runs", "2", "--max-sims", "8",
+               "--out", tmp_path / "exp", "--json")
+    assert proc.returncode == 0, proc.stderr
+    rows = json.loads(proc.stdout)["table"]
+    assert {r["method"] for r in rows} == {"ur", "gd"}
+    assert all(r["errors"] == 0 and r["finished"] == 2 for r in rows)
+
+
+def test_spec_without_anything_to_search_is_refused(shipped_fmus, tmp_path):
+    p = tmp_path / "nothing.toml"
+    p.write_text(f'fmu = "{shipped_fmus / "VanDerPol.fmu"}"\nhorizon = 1.0\n'
+                 '[requirements.r]\nformula = "always[0,1] (x0 <= 3)"\n', encoding="utf-8")
+    line = one_error_line(cli("run", p))
+    assert "nothing.toml: nothing to search" in line and "[initial]" in line
+
+
+def test_fmu_with_inputs_searched_over_initial_only(shipped_fmus, tmp_path):
+    spec = thermostat_spec(tmp_path, shipped_fmus)
+    proc = cli("run", spec, "--out", tmp_path / "out", "--json")
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(proc.stdout)
+    assert doc["falsified"] is True and doc["searched_start"] == ["T"]
+    assert 10.0 <= doc["start"]["T"] < 17.0
+    d = tmp_path / "out" / "thermostat_initial" / "warm"
+    assert (d / "counterexample.csv").read_text().splitlines()[0] == "time"
+    assert json.loads((d / "counterexample.start.json").read_text()) == doc["start"]
+    rep = cli("replay", spec, d / "counterexample.csv", "--json")
+    assert rep.returncode == 0, rep.stderr
+    assert json.loads(rep.stdout)["robustness"] == pytest.approx(doc["robustness"], abs=1e-4)

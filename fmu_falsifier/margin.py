@@ -180,6 +180,8 @@ def linearized_worst_case(problem: Problem, cand: Candidate, tr, *, parameteriza
     formula = problem.requirement.formula
     nominal = float(robustness(formula, tr).value)
     nx, nu, n = len(tr.state_names), len(tr.input_names), len(tr.times)
+    # the searched inputs among the trace's (an FMU input the spec does not name keeps its start value)
+    sel = [tr.input_names.index(name) for name in problem.inputs.names]
     sig = tr.signals()
     preds = _unique_predicates(formula)
     pol = _polarities(formula)
@@ -197,6 +199,7 @@ def linearized_worst_case(problem: Problem, cand: Candidate, tr, *, parameteriza
     P = len(preds)
     jac = tr.info["jacobians"]
     M, N = rk4_step_jacobians(tr.stages, nx, n - 1)
+    N = [Nk[:, sel] for Nk in N]  # the searched inputs' columns only
     lo_w = problem.inputs.lower[:, None] - cand.w
     hi_w = problem.inputs.upper[:, None] - cand.w
     Jtheta = Jx = None
@@ -225,14 +228,14 @@ def linearized_worst_case(problem: Problem, cand: Candidate, tr, *, parameteriza
                     lx[i, tr.state_names.index(name)] += a
                 else:
                     lu[i, tr.input_names.index(name)] += a
-        return lx, lu
+        return lx, lu[:, sel]
 
     # Λ[i, j, :] = ∂r_i(t_j)/∂x_k at the current k, for every later sample j (one backward sweep)
     Lam = np.zeros((P, n, nx))
     for k in range(n - 1, -1, -1):
         lx, lu = terminal(k)
         Lam[:, k, :] = lx
-        c = np.zeros((P, n, nu))
+        c = np.zeros((P, n, len(sel)))
         c[:, k, :] = lu
         if k < n - 1:
             c[:, k + 1:, :] += Lam[:, k + 1:, :] @ N[k]

@@ -129,9 +129,55 @@ def test_fmu_with_inputs_searched_over_initial_only(shipped_fmus, tmp_path):
     doc = json.loads(proc.stdout)
     assert doc["falsified"] is True and doc["searched_start"] == ["T"]
     assert 10.0 <= doc["start"]["T"] < 17.0
+    assert doc["margin"] is not None and doc["margin"]["space"] == "searched start values T"
+    assert "margin not available" not in proc.stderr
     d = tmp_path / "out" / "thermostat_initial" / "warm"
     assert (d / "counterexample.csv").read_text().splitlines()[0] == "time"
     assert json.loads((d / "counterexample.start.json").read_text()) == doc["start"]
     rep = cli("replay", spec, d / "counterexample.csv", "--json")
     assert rep.returncode == 0, rep.stderr
     assert json.loads(rep.stdout)["robustness"] == pytest.approx(doc["robustness"], abs=1e-4)
+
+
+def test_margin_over_initial_states_is_exact_for_a_linear_fmu(fmu_path):
+    """LinearTest with no input searched, only x(0): the linearized worst case is the worst case."""
+    import numpy as np
+
+    from fmu_falsifier.fmu import FmuSystem
+    from fmu_falsifier.margin import worst_case_margin
+    from fmu_falsifier.problem import Problem, Requirement
+    from fmu_falsifier.signals import InitialSpace, InputRange, InputSpace
+
+    with FmuSystem(fmu_path("LinearTest")) as lin:
+        t = np.round(np.arange(401) * 0.01, 10)
+        box = InitialSpace(tuple(InputRange(s, -1.0, 1.0, 0.2) for s in lin.state_names))
+        y = lin.output_names[0]
+        for inputs in ((), tuple(InputRange(u, -0.5, 0.5, 0.0) for u in lin.input_names)):
+            for req in (f"always[3,4] ({y} <= 0.8)", f"always[2,4] ({y} >= -0.9 and {y} <= 0.9)"):
+                problem = Problem(lin, Requirement.parse(req), InputSpace(inputs, t), initial=box)
+                m = worst_case_margin(problem)
+                assert m.estimate == pytest.approx(m.vertex_robustness, abs=1e-9), (req, inputs)
+                assert m.estimate < m.nominal_robustness
+                assert np.all(np.isclose(np.abs(m.vertex.x0), 1.0) | np.isclose(m.vertex.x0, 0.2))
+                assert "searched start values x1, x2, x3" in m.space
+
+
+def test_margin_over_a_parameter_uses_one_extra_simulation(fmu_path):
+    """mu is a parameter, not a state: its column comes from a forward difference; on a small box
+    the linear prediction matches the simulated vertex to first order."""
+    import numpy as np
+
+    from fmu_falsifier.fmu import FmuSystem
+    from fmu_falsifier.margin import worst_case_margin
+    from fmu_falsifier.problem import Problem, Requirement
+    from fmu_falsifier.signals import InitialSpace, InputRange, InputSpace
+
+    with FmuSystem(fmu_path("VanDerPol")) as vdp:
+        t = np.round(np.arange(301) * 0.01, 10)
+        problem = Problem(vdp, Requirement.parse("always[2,3] (x0 >= -1.9)"), InputSpace((), t),
+                          initial=InitialSpace((InputRange("mu", 0.98, 1.02, 1.0),)))
+        m = worst_case_margin(problem)
+        change = m.vertex_robustness - m.nominal_robustness
+        assert abs(change) > 1e-4                         # mu matters here ...
+        assert m.estimate - m.nominal_robustness == pytest.approx(change, rel=0.1)  # ... to first order
+        assert m.vertex.x0[0] in (0.98, 1.02)

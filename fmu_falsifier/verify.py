@@ -72,7 +72,7 @@ class Verdict:
         from .report import run_document
 
         doc = run_document(self.result, spec=self.spec.path, requirement=self.requirement, seed=self.seed,
-                           margin=self.margin)
+                           margin=self.margin, problem=self.problem)
         doc["name"] = self.spec.name
         if doc.get("margin") is not None:
             doc["margin"]["input_class"] = self.input_class
@@ -84,6 +84,8 @@ class Verdict:
         if self.artifacts is not None:
             cex = self.artifacts.counterexample
             doc["counterexample"] = str(cex) if cex else None
+            start = self.artifacts.start
+            doc["start_file"] = str(start) if cex and start else None  # X.start.json beside X.csv
             doc["artifacts"] = str(self.artifacts.directory)
         return doc
 

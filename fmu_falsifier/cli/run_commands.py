@@ -77,6 +77,7 @@ def verdict_line(doc: dict[str, Any]) -> str:
         parts.append(confirmation_text(doc["confirmations"]))
     if doc.get("critical_time") is not None:
         parts.append(f"critical_time={doc['critical_time']:g}")
+    parts.extend(start_part(doc))
     parts.append(f"simulations={doc['simulations']}")
     parts.append(f"linearizations={doc.get('linearizations', 0)}")
     parts.append(f"seconds={doc['wall_seconds']:.1f}")
@@ -101,6 +102,13 @@ def verdict_line(doc: dict[str, Any]) -> str:
     if doc.get("termination"):
         parts.append(f"terminated={doc['termination']!r}")
     return "\t".join(parts)
+
+
+def start_part(doc: dict[str, Any]) -> list[str]:
+    """``start=x0=0.5,mu=1.2``: the searched start values of the best candidate (none searched: nothing)."""
+    start, searched = doc.get("start") or {}, doc.get("searched_start") or []
+    values = [f"{n}={start[n]:.6g}" for n in searched if n in start]
+    return ["start=" + ",".join(values)] if values else []
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -142,6 +150,8 @@ def _case(spec: Spec, suite: str, req: str, doc: dict[str, Any]) -> CaseOutcome:
         props["worst_case_input_class"] = str(m.get("input_class") or m["space"])
     if doc.get("termination"):
         props["termination"] = doc["termination"]
+    if start_part(doc):
+        props["start"] = start_part(doc)[0].removeprefix("start=")
     rob, tc = doc.get("robustness"), doc.get("critical_time")
     if not doc["falsified"]:
         details = (f"held within budget: best robustness {rob}, {doc['simulations']} simulations "

@@ -91,11 +91,20 @@ class Verdict:
 
 
 def input_class(spec: Spec, problem: Problem) -> tuple[Any, str]:
-    """The bound parameterization of the spec's ``[inputs.*]`` tables and its one-line name.
+    """The bound parameterization of the spec's ``[inputs.*]`` tables and the one-line name of
+    what the search ranges over (the input class, and the searched start values if any).
 
     ``None`` (and "free-form input on the grid") when every input is the free grid signal: then
     the margin is over every input sample on the grid.
     """
+    par, name = _inputs_class(spec, problem)
+    if problem.initial.names:
+        start = "searched start values " + ", ".join(problem.initial.names)
+        name = start if not problem.inputs.names else f"{name}; {start}"
+    return par, name
+
+
+def _inputs_class(spec: Spec, problem: Problem) -> tuple[Any, str]:
     from .parameterization import bind
 
     if not problem.inputs.names:

@@ -11,6 +11,7 @@ import collections
 import ctypes
 import itertools
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -147,6 +148,35 @@ class Instance:
         self.call("fmi2GetReal", vr, len(vr), out)
         return np.frombuffer(out, dtype=float).copy()
 
+    def set_values(self, refs: TypedRefs, values, mask=None) -> None:
+        """Set the variables of ``refs`` to ``values`` (floats), one batched call per FMI type.
+
+        ``mask`` (booleans over ``refs``) restricts the write; Integer/Enumeration values are
+        rounded to the nearest integer, Booleans are true when non-zero.
+        """
+        for group in refs.groups:
+            idx = group.index if mask is None else group.index[np.asarray(mask, bool)[group.index]]
+            if not len(idx):
+                continue
+            vr = group.vr if len(idx) == len(group.index) else _vr_array([refs.vrs[i] for i in idx])
+            vals = [values[i] for i in idx]
+            if group.kind == "Real":
+                self.call("fmi2SetReal", vr, len(idx), (_Real * len(idx))(*map(float, vals)))
+            elif group.kind == "Integer":
+                self.call("fmi2SetInteger", vr, len(idx), (ctypes.c_int * len(idx))(*(round(v) for v in vals)))
+            else:
+                self.call("fmi2SetBoolean", vr, len(idx), (ctypes.c_int * len(idx))(*(int(v != 0) for v in vals)))
+
+    def get_values(self, refs: TypedRefs, out: np.ndarray) -> None:
+        """Read the variables of ``refs`` into ``out`` (floats; Boolean 0/1), one call per FMI type."""
+        for group in refs.groups:
+            self.call(group.getter, group.vr, len(group.index), group.buffer)
+            out[group.index] = group.view
+
+    def set_strings(self, vrs: Sequence[int], values: Sequence[str]) -> None:
+        vals = (ctypes.c_char_p * len(vrs))(*(v.encode("utf-8") for v in values))
+        self.call("fmi2SetString", _vr_array(vrs), len(vrs), vals)
+
     def free(self) -> None:
         _LOGS.pop(self.instance_name, None)
         try:
@@ -155,11 +185,64 @@ class Instance:
             pass
 
 
+@dataclass
+class _Group:
+    kind: str                 # Real, Integer or Boolean: the fmi2Get*/fmi2Set* family
+    index: np.ndarray         # positions in the TypedRefs order
+    vr: Any                   # ctypes array of the value references
+    buffer: Any               # ctypes array for reads
+    view: np.ndarray          # numpy view of the buffer
+
+    @property
+    def getter(self) -> str:
+        return f"fmi2Get{self.kind}"
+
+
+class TypedRefs:
+    """Value references of variables of mixed FMI types, grouped for batched fmi2Get*/fmi2Set* calls."""
+
+    def __init__(self, vrs: Sequence[int], kinds: Sequence[str]) -> None:
+        self.vrs = tuple(int(v) for v in vrs)
+        self.kinds = tuple(kinds)
+        self.groups: list[_Group] = []
+        for kind, ctype, dtype in (("Real", _Real, float), ("Integer", ctypes.c_int, np.intc),
+                                   ("Boolean", ctypes.c_int, np.intc)):
+            idx = np.array([i for i, k in enumerate(self.kinds) if k == kind], dtype=int)
+            if len(idx):
+                buffer = (ctype * len(idx))()
+                self.groups.append(_Group(kind, idx, _vr_array([self.vrs[i] for i in idx]), buffer,
+                                          np.frombuffer(buffer, dtype=dtype)))
+
+    @property
+    def all_real(self) -> bool:
+        return all(k == "Real" for k in self.kinds)
+
+    def mask(self, kind: str) -> np.ndarray:
+        return np.array([k == kind for k in self.kinds], dtype=bool)
+
+
 class Buffers:
     """Pre-allocated ctypes buffers and value-reference arrays for the hot loops."""
 
-    def __init__(self, nx: int, nu: int, ny: int, state_vr, der_vr, input_vr, output_vr, nz: int) -> None:
+    def __init__(self, nx: int, nu: int, ny: int, state_vr, der_vr, input_vr, output_vr, nz: int,
+                 input_kinds: Sequence[str] | None = None, output_kinds: Sequence[str] | None = None,
+                 input_continuous: Sequence[bool] | None = None) -> None:
         self.nx, self.nu, self.ny, self.nz = nx, nu, ny, nz
+        input_kinds = tuple(input_kinds or ("Real",) * nu)
+        output_kinds = tuple(output_kinds or ("Real",) * ny)
+        #: every input and every recorded output by FMI type (fmi2Get/SetInteger, ...Boolean)
+        self.inputs = TypedRefs(input_vr, input_kinds)
+        self.outputs = TypedRefs(output_vr, output_kinds)
+        #: the Real outputs' rows and Real inputs' columns of ``[[A, B], [C, D]]``: only those are
+        #: unknowns/knowns of fmi2GetDirectionalDerivative; the others' entries are zero
+        self.real_output = np.array([k == "Real" for k in output_kinds], dtype=bool)
+        self.real_input = np.array([k == "Real" for k in input_kinds], dtype=bool)
+        self.unknown_rows = np.concatenate([np.arange(nx), nx + np.flatnonzero(self.real_output)]).astype(int)
+        #: inputs settable in continuous-time mode (Real, continuous variability)
+        self.ct_input = self.real_input & np.asarray(input_continuous if input_continuous is not None
+                                                     else [True] * nu, dtype=bool).reshape(nu)
+        self.ct_all = bool(self.ct_input.all())
+        self.known_cols = np.concatenate([np.arange(nx), nx + np.flatnonzero(self.real_input)]).astype(int)
         self.x = (_Real * max(nx, 1))()
         self.dx = (_Real * max(nx, 1))()
         self.u = (_Real * max(nu, 1))()
@@ -173,8 +256,10 @@ class Buffers:
         self.input_vr = _vr_array(input_vr)
         self.output_vr = _vr_array(output_vr)
         # directional derivatives: unknowns = derivatives then outputs; knowns = states then inputs
-        self.unknown_vr = _vr_array(tuple(der_vr) + tuple(output_vr))
+        self.unknown_vr = _vr_array(tuple(der_vr) + tuple(v for v, r in zip(output_vr, self.real_output,
+                                                                                strict=True) if r))
         self.known_vr = _vr_array(tuple(state_vr) + tuple(input_vr))
+        self.n_unknown = len(self.unknown_rows)
         self.seed = (_Real * max(nx + nu, 1))()
         self.seed_np = np.frombuffer(self.seed, dtype=float)[:nx + nu]
         self.sens = (_Real * max(nx + ny, 1))()

@@ -56,6 +56,7 @@ class RunRequest:
     jac_at: np.ndarray | None = None  # bool mask over grid points
     jac_stages: bool = False
     jac_method: str = "directional"
+    written: np.ndarray | None = None  # bool mask over inputs: those the run sets (None: all)
 
 
 @dataclass
@@ -92,12 +93,28 @@ class MeLoop:
         self._getDx, self._setReal = f["fmi2GetDerivatives"], f["fmi2SetReal"]
         self._getReal = f["fmi2GetReal"]
         self.c = c
-        # Real inputs with variability="discrete" may only be set in event mode (FMI 2.0 3.2.3):
-        # they are set there, at an input event, when they change at a grid point
-        names, variables = system.input_names, system.variables
-        self.discrete_inputs = [i for i, n in enumerate(names) if variables[n].variability == "discrete"]
-        self.continuous_inputs = [i for i in range(len(names)) if i not in self.discrete_inputs]
+        # discrete inputs (Real with variability="discrete", and every Integer, Boolean and
+        # Enumeration input) may only be set in event mode (FMI 2.0 3.2.3): they are set there, at
+        # an input event, when they change at a grid point. Inputs not in ``written`` are never
+        # set: they keep their start values.
+        buf = self.buf
+        self.written = np.ones(buf.nu, bool)
+        self.discrete_inputs: list[int] = []
+        self.continuous_inputs: list[int] = []
         self.inputs_now: np.ndarray | None = None
+        self.use_inputs(None)
+
+    def use_inputs(self, written: np.ndarray | None) -> None:
+        """Which inputs this run writes (``None``: all of them)."""
+        buf = self.buf
+        self.written = np.ones(buf.nu, bool) if written is None else np.asarray(written, bool)
+        self.discrete_inputs = [i for i in range(buf.nu) if self.written[i] and not buf.ct_input[i]]
+        self.continuous_inputs = [i for i in range(buf.nu) if self.written[i] and buf.ct_input[i]]
+        self._ct_mask = np.zeros(buf.nu, bool)
+        self._ct_mask[self.continuous_inputs] = True
+        self._d_mask = np.zeros(buf.nu, bool)
+        self._d_mask[self.discrete_inputs] = True
+        self._plain_inputs = len(self.continuous_inputs) == buf.nu
 
     # primitive, checked calls ----------------------------------------------------------------
     def rhs(self, t: float, x: np.ndarray) -> np.ndarray:
@@ -117,28 +134,31 @@ class MeLoop:
         self.inst.check(function, status)
 
     def set_inputs(self, u: np.ndarray) -> None:
-        """Set the continuous inputs (all of them unless some are discrete, see ``set_discrete_inputs``)."""
+        """Set the written continuous inputs (discrete ones: ``set_discrete_inputs``, in event mode)."""
         buf = self.buf
         self.inputs_now = u
-        if self.discrete_inputs:
-            if self.continuous_inputs:
-                vrs = [buf.input_vr[i] for i in self.continuous_inputs]
-                self.inst.set_real(vrs, [float(u[i]) for i in self.continuous_inputs])
-        elif buf.nu:
-            buf.u_np[:] = u
+        if not buf.nu:
+            return
+        buf.u_np[:] = u
+        if self._plain_inputs:
             self.inst.check("fmi2SetReal", self._setReal(self.c, buf.input_vr, buf.nu, buf.u))
+        elif self.continuous_inputs:
+            self.inst.set_values(buf.inputs, u, self._ct_mask)
 
     def set_discrete_inputs(self) -> None:
-        """Set the discrete inputs to their current values (the instance is in event mode)."""
+        """Set the written discrete inputs (any type) to their current values (the instance is in event mode)."""
         u = self.inputs_now
         if self.discrete_inputs and u is not None:
-            vrs = [self.buf.input_vr[i] for i in self.discrete_inputs]
-            self.inst.set_real(vrs, [float(u[i]) for i in self.discrete_inputs])
+            self.inst.set_values(self.buf.inputs, u, self._d_mask)
 
     def outputs(self) -> np.ndarray:
+        """Every recorded output (and recorded local), one batched fmi2Get* call per FMI type."""
         buf = self.buf
         if buf.ny:
-            self.inst.check("fmi2GetReal", self._getReal(self.c, buf.output_vr, buf.ny, buf.y))
+            if buf.outputs.all_real:
+                self.inst.check("fmi2GetReal", self._getReal(self.c, buf.output_vr, buf.ny, buf.y))
+            else:
+                self.inst.get_values(buf.outputs, buf.y_np)
         return buf.y_np.copy()
 
     def jacobian(self, t: float, x: np.ndarray, u: np.ndarray, method: str) -> np.ndarray:
@@ -165,6 +185,7 @@ class MeLoop:
         times, w = req.times, req.w
         n, nx = len(times), self.buf.nx
         ny = self.buf.ny
+        self.use_inputs(req.written)
         X = np.empty((nx, n))
         Y = np.empty((ny, n))
         res = RunResult(X, Y)
@@ -521,7 +542,8 @@ class _Cvode:
 
 
 def run_cs(system, inst, buf, req: RunRequest, state_vr) -> RunResult:
-    """Co-simulation: one ``fmi2DoStep`` per grid interval, inputs set at each grid point."""
+    """Co-simulation: one ``fmi2DoStep`` per grid interval, the written inputs (any type; discrete
+    ones too, at these communication points) set at each grid point where they change."""
     times, w = req.times, req.w
     n = len(times)
     X = np.full((len(state_vr), n), np.nan)
@@ -529,14 +551,22 @@ def run_cs(system, inst, buf, req: RunRequest, state_vr) -> RunResult:
     f, c = inst.functions, inst.c
     svr = (ctypes.c_uint * max(len(state_vr), 1))(*state_vr)
     sval = (ctypes.c_double * max(len(state_vr), 1))()
+    written = np.ones(buf.nu, bool) if req.written is None else np.asarray(req.written, bool)
+    plain = bool(written.all()) and buf.inputs.all_real
     for k in range(n):
         t = times[k]
         inst.time = t
-        if buf.nu:
-            buf.u_np[:] = w[:, k]
-            inst.check("fmi2SetReal", f["fmi2SetReal"](c, buf.input_vr, buf.nu, buf.u))
+        if buf.nu and written.any():
+            if plain:
+                buf.u_np[:] = w[:, k]
+                inst.check("fmi2SetReal", f["fmi2SetReal"](c, buf.input_vr, buf.nu, buf.u))
+            elif k == 0 or np.any(w[written, k] != w[written, k - 1]):
+                inst.set_values(buf.inputs, w[:, k], written)
         if buf.ny:
-            inst.check("fmi2GetReal", f["fmi2GetReal"](c, buf.output_vr, buf.ny, buf.y))
+            if buf.outputs.all_real:
+                inst.check("fmi2GetReal", f["fmi2GetReal"](c, buf.output_vr, buf.ny, buf.y))
+            else:
+                inst.get_values(buf.outputs, buf.y_np)
         Y[:, k] = buf.y_np
         if len(state_vr):
             inst.check("fmi2GetReal", f["fmi2GetReal"](c, svr, len(state_vr), sval))

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -23,11 +23,11 @@ from ..names import did_you_mean
 from ..trace import Trace
 from . import events, jacobian
 from .archive import open_archive
-from .instance import Buffers, Instance
+from .instance import Buffers, Instance, TypedRefs
 from .integrate import MeLoop, RunRequest, run_cs
 from .linearization import Linearization
 from .protocol import VariableNames
-from .variables import read_structure, read_variables
+from .variables import FMI_KIND, read_structure, read_variables, start_number
 
 SOLVERS = ("rk4", "cvode")
 CROSS_CHECK_RTOL = 1e-5
@@ -62,12 +62,9 @@ class FmuSystem(VariableNames):
         self.sha256 = self.archive.sha256
         self.variables = read_variables(md)
         self.structure = read_structure(md, self.variables)
-        # only Real outputs are read (fmi2GetReal) so far; others are skipped and named in the traces
-        self.skipped_outputs = tuple(o for o in self.structure.outputs if self.variables[o].type != "Real")
-        if self.skipped_outputs:
-            real = tuple(o for o in self.structure.outputs if o not in self.skipped_outputs)
-            self.structure = replace(self.structure, outputs=real,
-                                     output_vr=tuple(self.variables[o].value_reference for o in real))
+        # String outputs are the one kind not recorded (a trace holds numbers); the traces say so
+        self.skipped_outputs = tuple(v.name for v in md.modelVariables
+                                     if v.causality == "output" and v.type == "String")
         me, cs = md.modelExchange, md.coSimulation
         if interface == "auto":
             interface = "me" if me is not None else "cs"
@@ -88,32 +85,45 @@ class FmuSystem(VariableNames):
         self.input_scale = np.array([abs(self.variables[u].nominal or 0.0) or
                                      max(abs(self.variables[u].start or 0.0), 1.0) for u in s.inputs])
         self._inst: Instance | None = None
+        v = self.variables
         self._buf = Buffers(len(s.states), len(s.inputs), len(s.outputs), s.state_vr, s.derivative_vr,
-                            s.input_vr, s.output_vr, s.n_event_indicators)
+                            s.input_vr, s.output_vr, s.n_event_indicators,
+                            input_kinds=[FMI_KIND[v[u].type] for u in s.inputs],
+                            output_kinds=[FMI_KIND[v[y].type] for y in s.outputs],
+                            input_continuous=[v[u].variability == "continuous" for u in s.inputs])
         self._instance_name = instance_name or self.name
         self.coloring = self._coloring(md) if sparse_jacobians else None
         self.cross_check: dict | None = None
         self._used = False
+        self._written: np.ndarray | None = None
 
     def _coloring(self, md) -> jacobian.Coloring | None:
         """Column groups from ModelStructure dependencies; ``None`` when they give nothing to gain."""
         s = self.structure
         knowns = list(s.states) + list(s.inputs)
         index = {name: j for j, name in enumerate(knowns)}
-        rows = list(md.derivatives) + list(md.outputs)
-        if len(rows) != len(s.states) + len(s.outputs):
+        fmu_outputs = [o for o in md.outputs if o.variable.type != "String"]
+        rows = list(md.derivatives) + fmu_outputs
+        if len(rows) != len(s.states) + s.n_fmu_outputs:
             return None
+        rows += [None] * len(s.recorded_locals)
         pattern = np.ones((len(rows), len(knowns)), bool)
+        pattern[:, len(s.states):] &= self._buf.real_input[None, :]  # non-Real inputs: zero columns
         for i, unknown in enumerate(rows):
+            if unknown is None or (i >= len(s.states) and not self._buf.real_output[i - len(s.states)]):
+                pattern[i] = False  # an Integer/Boolean/Enumeration output or recorded local: zero row
+                continue
             if unknown.dependencies is None:
                 continue
             pattern[i] = False
             for v in unknown.dependencies:
                 if v.name in index:
-                    pattern[i, index[v.name]] = True
+                    pattern[i, index[v.name]] = index[v.name] < len(s.states) or \
+                        bool(self._buf.real_input[index[v.name] - len(s.states)])
                 else:
                     pattern[i] = True  # depends on something that is neither state nor input
                     break
+        pattern[:, len(s.states):] &= self._buf.real_input[None, :]
         col = jacobian.Coloring(pattern, s.state_vr + s.input_vr)
         return col if len(col.groups) < len(knowns) else None
 
@@ -159,17 +169,10 @@ class FmuSystem(VariableNames):
         self._used = True
         inst.time = t0
         inst.lifecycle("setupExperiment", tolerance, t0, t1)
-        if start:
-            vrs, vals = [], []
-            for name, value in start.items():
-                v = self.variables.get(name)
-                if v is None:
-                    raise SignalError(f"{self.path}: no variable named {name!r} to set a start value for")
-                vrs.append(v.value_reference)
-                vals.append(float(value))
-            inst.set_real(vrs, vals)
-        if len(self.input_names):
-            inst.set_real(self.structure.input_vr, u0)
+        self.set_start_values(inst, start)
+        written = self._written if self._written is not None else np.ones(len(self.input_names), bool)
+        if written.any():
+            inst.set_values(self._buf.inputs, u0, written)
         inst.lifecycle("enterInitializationMode")
         inst.lifecycle("exitInitializationMode")
         if self.interface == "cs":
@@ -177,6 +180,31 @@ class FmuSystem(VariableNames):
         x0, next_event, _ = self._event_iteration(inst)
         inst.lifecycle("enterContinuousTimeMode")
         return x0, next_event
+
+    def set_start_values(self, inst: Instance, start: Mapping[str, float | str]) -> None:
+        """Set start values and parameters of every type before initialization (one call per type).
+
+        Fixed and tunable parameters alike are set here, before ``fmi2EnterInitializationMode``
+        (FMI 2.0 allows both then; the harness never changes a tunable parameter mid-run). A
+        String variable takes a text value; any other type a number (Boolean: 0/1 or true/false).
+        """
+        names, values, strings = [], [], {}
+        for name, value in start.items():
+            v = self.variables.get(name)
+            if v is None:
+                raise SignalError(f"{self.path}: no variable named {name!r} to set a start value for"
+                                  f"{did_you_mean(name, tuple(self.variables))}")
+            if v.type == "String":
+                strings[v.value_reference] = str(value)
+                continue
+            names.append(name)
+            values.append(start_number(v, value, self.path))
+        if names:
+            refs = TypedRefs([self.variables[n].value_reference for n in names],
+                             [FMI_KIND[self.variables[n].type] for n in names])
+            inst.set_values(refs, values)
+        if strings:
+            inst.set_strings(list(strings), list(strings.values()))
 
     def _event_iteration(self, inst: Instance) -> tuple[np.ndarray, float | None, bool]:
         """The event iteration that ends initialization (termination here is an error, as in fmpy)."""
@@ -188,7 +216,10 @@ class FmuSystem(VariableNames):
 
     # -- simulation ------------------------------------------------------------------------------
     def input_matrix(self, inputs: Mapping[str, object] | None, times: np.ndarray) -> np.ndarray:
-        """Inputs as ``w[nu, n]`` on ``times``: a constant, an array on the grid, or a callable of t."""
+        """Inputs as ``w[nu, n]`` on ``times``: a constant, an array on the grid, or a callable of t.
+
+        An input not in ``inputs`` holds its start value in ``w`` (it is not written to the FMU).
+        """
         inputs = dict(inputs or {})
         unknown = [k for k in inputs if k not in self.input_names]
         if unknown:
@@ -211,6 +242,11 @@ class FmuSystem(VariableNames):
                                   f"grid of {n} points")
             if not np.all(np.isfinite(w[i])):
                 raise SignalError(f"input {name!r}: NaN or infinite values")
+            var = self.variables[name]
+            if var.type in ("Integer", "Enumeration") and np.any(w[i] != np.round(w[i])):
+                raise SignalError(f"input {name!r} ({var.type}): expected integer values")
+            if var.type == "Boolean" and np.any((w[i] != 0) & (w[i] != 1)):
+                raise SignalError(f"input {name!r} (Boolean): expected values 0 or 1")
         return w
 
     def simulate(self, inputs: Mapping[str, object] | None, times: Sequence[float] | np.ndarray,
@@ -234,13 +270,15 @@ class FmuSystem(VariableNames):
         if solver not in SOLVERS:
             raise ValueError(f"solver {solver!r}: expected one of {', '.join(SOLVERS)}")
         w = self.input_matrix(inputs, times)
+        written = np.array([n in (inputs or {}) for n in self.input_names], dtype=bool)
+        self._written = written
         start = dict(start or {})
         method = self.choose_jacobian_method(jacobian_method)
         jac_mask = None
         if jacobians_at is not None:
             jac_mask = np.zeros(len(times), bool)
             jac_mask[np.asarray(jacobians_at, int)] = True
-        req = RunRequest(times, w, solver, rtol, atol, substeps, jac_mask, record_stages, method)
+        req = RunRequest(times, w, solver, rtol, atol, substeps, jac_mask, record_stages, method, written)
         x0, next_event = self.initialize(float(times[0]), float(times[-1]), start, w[:, 0],
                                           rtol if solver == "cvode" else None)
         inst = self.instance
@@ -254,7 +292,8 @@ class FmuSystem(VariableNames):
         kept = res.states.shape[1]
         info = {"start": start, "solver": solver, "rtol": rtol, "atol": atol, "substeps": substeps,
                 "events": res.events, "jacobians": res.jac, "jacobian_method": method,
-                "interface": self.interface, "notes": self._notes(res)}
+                "interface": self.interface, "notes": self._notes(res),
+                "inputs_written": [n for n, wr in zip(self.input_names, written, strict=True) if wr]}
         return Trace(times=times[:kept], states=res.states, outputs=res.outputs, inputs=w[:, :kept],
                      state_names=self.state_names, output_names=self.output_names,
                      input_names=self.input_names, stages=res.stages, info=info,
@@ -264,8 +303,7 @@ class FmuSystem(VariableNames):
         """What a reader of the trace must know: early termination, unread outputs, inexact stages."""
         notes = [res.termination] if res.termination else []
         if self.skipped_outputs:
-            types = ", ".join(f"{o} ({self.variables[o].type})" for o in self.skipped_outputs)
-            notes.append(f"outputs not recorded (only Real outputs are read): {types}")
+            notes.append(f"String outputs not recorded (a trace holds numbers): {', '.join(self.skipped_outputs)}")
         cut = getattr(res.stages, "state_events", None)
         if cut:
             notes.append(f"{len(cut)} state event(s) inside RK4 substeps (first at t={cut[0][1]:.9g}): "
@@ -304,7 +342,7 @@ class FmuSystem(VariableNames):
         jac = trace.info.get("jacobians", {}) if trace.info.get("jacobian_method") == m else {}
         if not all(int(k) in jac for k in idx):
             info = trace.info
-            again = self.simulate(dict(zip(self.input_names, trace.inputs, strict=True)), trace.times,
+            again = self.simulate(self._written_inputs(trace), trace.times,
                                   info.get("start"), solver=info.get("solver", "rk4"),
                                   rtol=info.get("rtol", 1e-6), atol=info.get("atol", 1e-8),
                                   substeps=info.get("substeps", 1), jacobians_at=idx, jacobian_method=m)
@@ -312,6 +350,11 @@ class FmuSystem(VariableNames):
         blocks = [jac[int(k)] for k in idx]
         return Linearization.from_stacked(trace.times[idx], idx, blocks, len(self.state_names),
                                           (self.state_names, self.input_names, self.output_names), m)
+
+    def _written_inputs(self, trace: Trace) -> dict[str, np.ndarray]:
+        """The inputs ``trace``'s simulation wrote (all of them for a trace made elsewhere)."""
+        names = trace.info.get("inputs_written", self.input_names)
+        return {n: trace.inputs[self.input_names.index(n)] for n in names}
 
     def _grid_index(self, trace: Trace, t: float) -> int:
         k = trace.index_of(t)
@@ -330,7 +373,7 @@ class FmuSystem(VariableNames):
         info = trace.info
         common = dict(solver=info.get("solver", "rk4"), rtol=info.get("rtol", 1e-6),
                       atol=info.get("atol", 1e-8), substeps=info.get("substeps", 1), jacobians_at=at)
-        u = dict(zip(self.input_names, trace.inputs, strict=True))
+        u = self._written_inputs(trace)
         dd = self.simulate(u, trace.times, info.get("start"), jacobian_method="directional", **common)
         fd = self.simulate(u, trace.times, info.get("start"), jacobian_method="fd", **common)
         worst = 0.0

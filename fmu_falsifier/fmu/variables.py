@@ -1,9 +1,16 @@
-"""The FMU's variables as the harness sees them, read once from the model description."""
+"""The FMU's variables as the harness sees them, read once from the model description.
+
+Every FMI 2.0 type is read: ``Real``, ``Integer``, ``Boolean``, ``Enumeration`` (an Integer on the
+FMI calls) and ``String``. Inside the harness every non-String value is a float (a Boolean is 0
+or 1); :data:`FMI_KIND` says which ``fmi2Get*``/``fmi2Set*`` family a type uses.
+"""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+
+from ..errors import SignalError
 
 
 @dataclass(frozen=True)
@@ -15,7 +22,7 @@ class Variable:
     type: str
     causality: str
     variability: str
-    start: float | None = None
+    start: float | str | None = None
     min: float | None = None
     max: float | None = None
     nominal: float | None = None
@@ -24,6 +31,47 @@ class Variable:
 
     def as_dict(self) -> dict:
         return {k: v for k, v in self.__dict__.items() if v is not None and v != ""}
+
+
+#: The fmi2Get*/fmi2Set* family of each FMI 2.0 type.
+FMI_KIND = {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer", "Boolean": "Boolean",
+            "String": "String"}
+
+
+def _start(v) -> float | str | None:
+    """The start value as the harness holds it: float (Boolean 0/1), text for a String."""
+    if v.type == "String":
+        return None if v.start is None else str(v.start)
+    if v.type == "Boolean" and isinstance(v.start, str):
+        return {"true": 1.0, "false": 0.0, "1": 1.0, "0": 0.0}.get(v.start.strip().lower())
+    return _num(v.start)
+
+
+def start_number(var: Variable, value: object, where: object = "") -> float:
+    """``value`` as the number a start value of ``var`` takes; one-line error when it cannot be.
+
+    Integer and Enumeration take integral values (Enumeration within the FMU's items is the
+    FMU's check), Boolean takes 0/1 or true/false; a String variable is set with text instead.
+    """
+    prefix = f"{where}: " if where else ""
+    if var.type == "Boolean" and isinstance(value, str):
+        b = {"true": 1.0, "false": 0.0, "1": 1.0, "0": 0.0}.get(value.strip().lower())
+        if b is None:
+            raise SignalError(f"{prefix}{var.name} (Boolean): expected true/false or 0/1, got {value!r}")
+        return b
+    if isinstance(value, bool):
+        return float(value)
+    try:
+        f = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise SignalError(f"{prefix}{var.name} ({var.type}): expected a number, got {value!r}") from None
+    if not math.isfinite(f):
+        raise SignalError(f"{prefix}{var.name} ({var.type}): expected a finite number, got {value!r}")
+    if var.type in ("Integer", "Enumeration") and f != round(f):
+        raise SignalError(f"{prefix}{var.name} ({var.type}): expected an integer, got {value!r}")
+    if var.type == "Boolean" and f not in (0.0, 1.0):
+        raise SignalError(f"{prefix}{var.name} (Boolean): expected 0 or 1, got {value!r}")
+    return f
 
 
 def _num(v) -> float | None:
@@ -41,7 +89,7 @@ def read_variables(md) -> dict[str, Variable]:
     for v in md.modelVariables:
         out[v.name] = Variable(
             name=v.name, value_reference=int(v.valueReference), type=v.type, causality=v.causality,
-            variability=v.variability, start=_num(v.start) if v.type == "Real" else None,
+            variability=v.variability, start=_start(v),
             min=_num(getattr(v, "min", None)), max=_num(getattr(v, "max", None)),
             nominal=_num(getattr(v, "nominal", None)), unit=getattr(v, "unit", None) or None,
             description=v.description or "")
@@ -55,7 +103,7 @@ class Structure:
     states: tuple[str, ...]
     derivatives: tuple[str, ...]
     inputs: tuple[str, ...]
-    outputs: tuple[str, ...]
+    outputs: tuple[str, ...]    # the FMU's outputs (every type but String), then ``recorded_locals``
     parameters: tuple[str, ...]
     state_vr: tuple[int, ...]
     derivative_vr: tuple[int, ...]
@@ -63,6 +111,13 @@ class Structure:
     output_vr: tuple[int, ...]
     state_nominals: tuple[float, ...]
     n_event_indicators: int
+    #: discrete locals of type Integer, Boolean or Enumeration, recorded after the outputs so that
+    #: STL can name them (their Jacobian rows are zero: they change only at events)
+    recorded_locals: tuple[str, ...] = ()
+
+    @property
+    def n_fmu_outputs(self) -> int:
+        return len(self.outputs) - len(self.recorded_locals)
 
 
 def read_structure(md, variables: dict[str, Variable]) -> Structure:
@@ -71,9 +126,14 @@ def read_structure(md, variables: dict[str, Variable]) -> Structure:
         ders.append(d.variable.name)
         state = d.variable.derivative
         states.append(state.name if state is not None else d.variable.name)
-    inputs = [v.name for v in md.modelVariables if v.causality == "input" and v.type == "Real"]
+    inputs = [v.name for v in md.modelVariables if v.causality == "input" and v.type != "String"]
     outputs = [o.variable.name for o in md.outputs] or \
         [v.name for v in md.modelVariables if v.causality == "output"]
+    outputs = [y for y in outputs if variables[y].type != "String"]
+    taken = set(states) | set(ders) | set(outputs)
+    local = [v.name for v in md.modelVariables if v.causality == "local" and v.name not in taken
+             and v.type in ("Integer", "Boolean", "Enumeration")]
+    outputs = outputs + local
     params = [v.name for v in md.modelVariables if v.causality == "parameter"]
     nominals = tuple(abs(variables[s].nominal) if variables[s].nominal else 1.0 for s in states)
     return Structure(
@@ -83,4 +143,5 @@ def read_structure(md, variables: dict[str, Variable]) -> Structure:
         derivative_vr=tuple(variables[d].value_reference for d in ders),
         input_vr=tuple(variables[u].value_reference for u in inputs),
         output_vr=tuple(variables[y].value_reference for y in outputs),
-        state_nominals=nominals, n_event_indicators=int(md.numberOfEventIndicators or 0))
+        state_nominals=nominals, n_event_indicators=int(md.numberOfEventIndicators or 0),
+        recorded_locals=tuple(local))

@@ -126,6 +126,9 @@ class Problem:
         at every RK4 stage (discrete adjoint), ``"sampled"`` also through the discrete states'
         updates (:mod:`fmu_falsifier.fmu.sampled`)."""
         opts = options or self.options
+        if self.inputs.has_integer or self.initial.has_integer:  # integer ranges: round inside the box
+            candidate = Candidate(self.initial.project(candidate.x0), self.inputs.project(candidate.w),
+                                  candidate.params, candidate.origin)
         if linearize == "sampled":  # discrete controller states too (fmu_falsifier.fmu.sampled)
             if opts.solver != "rk4":
                 raise FalsifierError("linearize='sampled' differentiates the fixed-step RK4 simulation; "

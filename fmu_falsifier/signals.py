@@ -8,6 +8,13 @@ held constant over each grid interval (zero-order hold: ``w(t) = w[k]`` for
 >>> space = InputSpace((InputRange("Fs", 3.99, 4.01, 4.0),), np.linspace(0, 35, 3501))
 >>> space.project(np.full((1, 3501), 5.0)).max()
 4.01
+
+An input or start value of an FMI Integer, Boolean or Enumeration variable has an *integer*
+range (``InputRange(..., integer=True)``): the box projection, the one place every search
+strategy's candidates pass through, rounds it to the nearest integer inside the box.
+
+>>> InputSpace((InputRange("mode", 1, 3, integer=True),), np.zeros(1)).project(np.array([[2.6]]))
+array([[3.]])
 """
 
 from __future__ import annotations
@@ -31,6 +38,21 @@ def _check_range(what: str, name: str, lower: float, upper: float, nominal: floa
         raise SignalError(f"{what} {name!r}: nominal {nominal} lies outside [{lower}, {upper}]")
 
 
+def round_into_box(values: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Nearest integers inside ``[lower, upper]`` (row-wise bounds broadcast like ``np.clip``)."""
+    return np.clip(np.rint(values), np.ceil(lower), np.floor(upper))
+
+
+def _projected(values: np.ndarray, ranges: tuple[InputRange, ...], lower: np.ndarray,
+               upper: np.ndarray) -> np.ndarray:
+    """``values`` (one row per range) saturated into the box; integer ranges rounded inside it."""
+    out = np.clip(values, lower, upper)
+    rows = [i for i, r in enumerate(ranges) if r.integer]
+    if rows:
+        out[rows] = round_into_box(out[rows], lower[rows], upper[rows])
+    return out
+
+
 @dataclass(frozen=True)
 class InputRange:
     """One FMU input: its name, its box and the nominal (constant) value a search starts from."""
@@ -39,13 +61,20 @@ class InputRange:
     lower: float
     upper: float
     nominal: float | None = None
+    integer: bool = False   # an FMI Integer/Boolean/Enumeration variable: integer values only
 
     def __post_init__(self) -> None:
         _check_range("input", self.name, self.lower, self.upper, self.nominal)
+        if self.integer and math.ceil(self.lower) > math.floor(self.upper):
+            raise SignalError(f"input {self.name!r}: range [{self.lower}, {self.upper}] holds no integer "
+                              "(the variable takes integer values)")
 
     @property
     def start(self) -> float:
-        return self.nominal if self.nominal is not None else 0.5 * (self.lower + self.upper)
+        mid = self.nominal if self.nominal is not None else 0.5 * (self.lower + self.upper)
+        if self.integer:
+            return float(min(max(round(mid), math.ceil(self.lower)), math.floor(self.upper)))
+        return mid
 
 
 @dataclass(frozen=True, eq=False)
@@ -71,6 +100,10 @@ class InputSpace:
     def shape(self) -> tuple[int, int]:
         return (len(self.inputs), len(self.times))
 
+    @property
+    def has_integer(self) -> bool:
+        return any(r.integer for r in self.inputs)
+
     def nominal(self) -> np.ndarray:
         """The constant nominal signal of every input, shape ``(nw, n)``."""
         return np.repeat(np.array([[r.start] for r in self.inputs], dtype=float), len(self.times), axis=1)
@@ -80,8 +113,9 @@ class InputSpace:
         return np.repeat(np.asarray(vals, dtype=float)[:, None], len(self.times), axis=1)
 
     def project(self, w: np.ndarray) -> np.ndarray:
-        """The paper's InBox: saturate every sample into its input's range."""
-        return np.clip(w, self.lower[:, None], self.upper[:, None])
+        """The paper's InBox: saturate every sample into its input's range (integer ranges: and
+        round to the nearest integer inside it)."""
+        return _projected(np.asarray(w, dtype=float), self.inputs, self.lower[:, None], self.upper[:, None])
 
 
 @dataclass(frozen=True, eq=False)
@@ -102,11 +136,16 @@ class InitialSpace:
     def upper(self) -> np.ndarray:
         return np.array([r.upper for r in self.ranges], dtype=float)
 
+    @property
+    def has_integer(self) -> bool:
+        return any(r.integer for r in self.ranges)
+
     def nominal(self) -> np.ndarray:
         return np.array([r.start for r in self.ranges], dtype=float)
 
     def project(self, x0: np.ndarray) -> np.ndarray:
-        return np.clip(x0, self.lower, self.upper)
+        """Saturate into the box (integer ranges: and round inside it)."""
+        return _projected(np.asarray(x0, dtype=float), self.ranges, self.lower, self.upper)
 
     def as_dict(self, x0: np.ndarray) -> dict[str, float]:
         return {n: float(v) for n, v in zip(self.names, x0, strict=True)}

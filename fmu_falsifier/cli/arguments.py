@@ -140,11 +140,16 @@ def input_values(system: FmuSystem, items: Sequence[str] | None, times: np.ndarr
     check_names("--input", [n for n, _ in pairs], system.input_names, "input")
     for name, value in pairs:
         try:
-            out[name] = number("--input", name, value)
-            continue
+            number("--input", name, value)
         except UsageError:
+            if value.strip().lower() in ("true", "false"):
+                out[name] = typed_number("--input", system, name, value)
+                continue
             if not (value.lower().endswith(".csv") or Path(value).is_file()):
                 raise UsageError(f"--input {name}={value}: expected a number or a CSV file") from None
+        else:
+            out[name] = typed_number("--input", system, name, value)
+            continue
         table = read_csv(value, steps=True, expected=f"time,{name}")
         col = name if name in table.names else (table.names[0] if len(table.names) == 1 else None)
         if col is None:
@@ -155,7 +160,31 @@ def input_values(system: FmuSystem, items: Sequence[str] | None, times: np.ndarr
     return out
 
 
-def start_values(system: FmuSystem, items: Sequence[str] | None) -> dict[str, float]:
+def typed_number(option: str, system: FmuSystem, name: str, value: str) -> float:
+    """``value`` for the FMU variable ``name``: a number of its type (Boolean also true/false)."""
+    var = system.variables[name]
+    if var.type == "Boolean" and value.strip().lower() in ("true", "false"):
+        return 1.0 if value.strip().lower() == "true" else 0.0
+    v = number(option, name, value)
+    if var.type in ("Integer", "Enumeration") and v != round(v):
+        raise UsageError(f"{option} {name}={value}: {name} is an {var.type}; expected a whole number")
+    if var.type == "Boolean" and v not in (0.0, 1.0):
+        raise UsageError(f"{option} {name}={value}: {name} is a Boolean; expected true, false, 0 or 1")
+    return v
+
+
+def start_values(system: FmuSystem, items: Sequence[str] | None) -> dict[str, float | str]:
+    """``--start NAME=VALUE``: a number of the variable's type, or text for a String parameter."""
     pairs = assignments("--start", items)
     check_names("--start", [n for n, _ in pairs], system.variable_names, "variable")
-    return {n: number("--start", n, v) for n, v in pairs}
+    out: dict[str, float | str] = {}
+    for n, v in pairs:
+        var = system.variables[n]
+        if var.type == "String":
+            if var.causality not in ("parameter", "input") or var.variability == "constant":
+                raise UsageError(f"--start {n}=...: {n} is a String {var.causality} ({var.variability}); "
+                                 "only String parameters can be set")
+            out[n] = v
+        else:
+            out[n] = typed_number("--start", system, n, v)
+    return out

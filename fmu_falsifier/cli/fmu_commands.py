@@ -47,12 +47,18 @@ def cmd_info(args: argparse.Namespace) -> int:
             console.print(f"{title}: none")
             continue
         table = Table(title=title, title_justify="left", box=None, pad_edge=False)
-        for col in ("name", "start", "min", "max", "unit", "description"):
+        for col in ("name", "type", "start", "min", "max", "unit", "description"):
             table.add_column(col)
         for n in names:
             v = variables.get(n, {})
-            table.add_row(n, *(_cell(v.get(k)) for k in ("start", "min", "max", "unit", "description")))
+            table.add_row(n, *(_cell(v.get(k)) for k in ("type", "start", "min", "max", "unit", "description")))
         console.print(table)
+    table = Table(title="every variable", title_justify="left", box=None, pad_edge=False)
+    for col in ("name", "type", "causality", "variability", "start"):
+        table.add_column(col)
+    for n, v in variables.items():
+        table.add_row(n, *(_cell(v.get(k)) for k in ("type", "causality", "variability", "start")))
+    console.print(table)
     return EXIT_OK
 
 
@@ -75,7 +81,8 @@ def _cell(v: Any) -> str:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    """Simulate with constant or tabulated inputs; CSV of time and every output."""
+    """Simulate with constant or tabulated inputs; CSV of time and every output (every type but
+    String; Boolean as 0/1), then the recorded Integer/Boolean/Enumeration locals."""
     system = open_fmu(args.fmu)
     times = grid(args.stop, args.grid)
     inputs = input_values(system, args.input, times)

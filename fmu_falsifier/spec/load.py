@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Iterable
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -182,8 +183,32 @@ def _inputs(c: Checker, data: dict[str, Any], system: Any, grid: float | None,
             else:
                 c.add(tname, None, f"the FMU has no input {iname!r}{did_you_mean(iname, inputs_known)}; "
                       f"its inputs are {', '.join(inputs_known) or 'none'}", line=c.locator.line(tname))
-        inputs.append(_input(c, tname, iname, idata, grid, horizon))
+        spec = _input(c, tname, iname, idata, grid, horizon)
+        kind = _type(system, iname)
+        if kind in INTEGER_TYPES:
+            spec = replace(spec, integer=True)
+            _check_integer_range(c, tname, "range", kind, spec.lower, spec.upper)
+        inputs.append(spec)
     return inputs
+
+
+#: FMI 2.0 types searched over integers (the box projection rounds them)
+INTEGER_TYPES = ("Integer", "Boolean", "Enumeration")
+
+
+def _type(system: Any, name: str) -> str:
+    """The FMI type of ``name`` (``Real`` when the system does not say)."""
+    info = system.variables.get(name) if system is not None and hasattr(system, "variables") else None
+    return str(getattr(info, "type", None) or (info.get("type") if isinstance(info, dict) else None) or "Real")
+
+
+def _check_integer_range(c: Checker, table: str, key: str, kind: str, lo: float, hi: float) -> None:
+    if math.ceil(lo) > math.floor(hi):
+        c.add(table, key, f"the {kind} variable takes integer values; [{toml_text(lo)}, {toml_text(hi)}] "
+              "holds none")
+    elif kind == "Boolean" and not (0 <= lo and hi <= 1):
+        c.add(table, key, f"a Boolean takes 0 (false) or 1 (true); expected a range inside [0, 1], "
+              f"found [{toml_text(lo)}, {toml_text(hi)}]")
 
 
 def _start_values(c: Checker, data: dict[str, Any], system: Any) -> tuple[dict[str, float], list[InputRange]]:
@@ -202,15 +227,27 @@ def _start_values(c: Checker, data: dict[str, Any], system: Any) -> tuple[dict[s
             elif system is not None and table == "parameters" and vname not in allowed:
                 c.add(table, vname, f"{vname!r} is not a parameter of the FMU (its causality is "
                       f"{_causality(system, vname)}); set states under [initial]")
-            if is_number(v):
+            kind = _type(system, vname)
+            if isinstance(v, bool) and kind == "Boolean":
+                fixed[vname] = float(v)
+            elif kind == "String":
+                c.add(table, vname, "String parameters cannot be set by a spec (set them with "
+                      "`fmu-falsify simulate --start NAME=TEXT`)", v)
+            elif is_number(v):
                 if not math.isfinite(v):
                     c.add(table, vname, "expected a finite number", v)
+                elif kind in INTEGER_TYPES and v != round(v):
+                    c.add(table, vname, f"{vname!r} is an {kind}: expected a whole number", v)
                 else:
                     fixed[vname] = float(v)
             elif isinstance(v, list):
                 iv = c.interval(table, vname, v)
                 if iv is not None:
-                    searched.append(InputRange(vname, iv[0], iv[1]))
+                    integer = kind in INTEGER_TYPES
+                    if integer:
+                        _check_integer_range(c, table, vname, kind, iv[0], iv[1])
+                    if not integer or math.ceil(iv[0]) <= math.floor(iv[1]):
+                        searched.append(InputRange(vname, iv[0], iv[1], integer=integer))
             else:
                 c.add(table, vname, f"expected a number (fixed) or [lower, upper] (searched), "
                       f"found {type_name(v)}", v)

@@ -36,9 +36,10 @@ class InputSpec:
     varying_times: bool = False
     min_step: float | None = None
     description: str = ""
+    integer: bool = False   # an FMI Integer/Boolean/Enumeration input: searched over integers
 
     def range(self) -> InputRange:
-        return InputRange(self.name, self.lower, self.upper, self.nominal)
+        return InputRange(self.name, self.lower, self.upper, self.nominal, self.integer)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,201 @@
+"""Parity with fmpy: every shipped FMU, every recorded output, our simulation against fmpy's.
+
+For each FMU in ``fmus/build`` (the shipped ones; the Faulty* variants and the large heat
+rods excepted) and each input case below, ``FmuSystem.simulate`` with CVode (rtol 1e-12) and
+with RK4 (one step per 0.01 s grid interval) is compared with ``fmpy.simulate_fmu``
+(model exchange, CVode at relative tolerance 1e-12, the same output grid, the inputs held over
+each grid interval as ours are) on every recorded signal: Real, Integer, Boolean (0/1) and
+Enumeration outputs and the recorded discrete locals. Where the FMU also has co-simulation, its
+``fmi2DoStep`` run on the same grid is compared with our model-exchange CVode run.
+
+Usage::
+
+    python benchmarks/parity.py            # prints the markdown table of docs/results.md
+    python benchmarks/parity.py Quantizer  # only the FMUs named
+
+The deviation of a signal is ``max |ours - fmpy|``; ``ratio`` is its largest value of
+``|ours - fmpy| / (RTOL |fmpy| + FLOOR max(1, max |fmpy|))``: at most 1 means within tolerance.
+``tests/test_parity.py`` asserts ratio <= 1 for every row (ME), using the cases defined here.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+FMU_DIR = ROOT / "fmus" / "build"
+RTOL = 1e-6       # relative tolerance against fmpy
+FLOOR = 1e-7      # absolute floor, times max(1, the signal's largest magnitude)
+CS_RTOL = 1e-3    # co-simulation (the FMU's own fixed-step RK4 inside fmi2DoStep) against our ME
+DT = 0.01
+TIGHT = dict(rtol=1e-12, atol=1e-14)
+
+
+def _window(t: np.ndarray, inside: float, outside: float, a: float = 1.0, b: float = 2.5) -> np.ndarray:
+    return np.where((t >= a) & (t < b), inside, outside)
+
+
+@dataclass(frozen=True)
+class Case:
+    """One parity run: start values, inputs as functions of the grid, the horizon."""
+
+    fmu: str
+    label: str
+    inputs: Callable[[np.ndarray], dict[str, np.ndarray]]
+    start: dict | None = None
+    horizon: float = 5.0
+
+
+def _none(t: np.ndarray) -> dict[str, np.ndarray]:
+    return {}
+
+
+#: At least one non-trivial input signal for every FMU that has inputs (steps, windows, ramps).
+CASES: tuple[Case, ...] = (
+    Case("SteamCondenser", "Fs steps", lambda t: {"Fs": 4.0 - 0.01 * (t >= 1.0) + 0.005 * (t >= 3.0)}),
+    Case("Maglev", "reference steps", lambda t: {"Ref": _window(t, 1.5, 1.0)}),
+    Case("FnnNonlinear", "w window", lambda t: {"w": _window(t, 0.5, -0.3)}),
+    Case("LinearTest", "two inputs", lambda t: {"u1": _window(t, 1.0, 0.0), "u2": np.round(np.sin(t), 2)}),
+    Case("SampledTest", "r window", lambda t: {"r": _window(t, 1.0, 0.2)}),
+    Case("HeatRod10", "cooling window", lambda t: {"T_c": _window(t, 20.0, 60.0)}),
+    Case("BouncingBall", "pushed", lambda t: {"F": np.where((t >= 1.2) & (t < 1.5), 15.0, 0.0)
+                                              + np.where(t >= 3.2, 12.0, 0.0)}),
+    Case("Thermostat", "warm spell", lambda t: {"T_amb": _window(t, 25.0, 10.0)}),
+    Case("Quantizer", "steps", lambda t: {"u": _window(t, 1.3, 0.0) - 0.7 * (t >= 3.0)}),
+    Case("Terminator", "flood", lambda t: {"q_in": _window(t, 1.8, 1.0)}),
+    Case("StepEvents", "faster", lambda t: {"u": _window(t, 0.3, 0.0)}, {"x": 0.005}),
+    Case("DiscreteController", "Real inputs", lambda t: {"r": _window(t, 1.5, 1.0),
+                                                         "d": _window(t, 0.4, 0.0, 2.0, 3.5)}),
+    Case("DiscreteController", "Integer/Boolean/Enumeration inputs and parameters",
+         lambda t: {"r": _window(t, 1.5, 1.0) + 3.0 * _window(t, 1.0, 0.0, 3.2, 4.0),
+                    "gain_mode": 1.0 + (t >= 1.5) + (t >= 3.0),
+                    "enable": 1.0 - _window(t, 1.0, 0.0, 2.2, 2.8), "law_in": 2.0 - _window(t, 1.0, 0.0, 0.5, 4.0)},
+         {"window": 2, "default_law": 1, "Kp": 0.8, "label": "parity run"}),
+    Case("VanDerPol", "no inputs", _none, {"mu": 1.5}),
+)
+
+SKIP_PREFIXES = ("Faulty",)
+SKIP = {"HeatRod100", "HeatRod1000"}  # same equations as HeatRod10, sizes for benchmarks/scale.py
+
+
+def shipped(folder: Path = FMU_DIR) -> list[str]:
+    """The FMUs parity is claimed for: every model-exchange FMU built into ``folder``."""
+    from fmpy import read_model_description
+
+    out = []
+    for p in sorted(folder.glob("*.fmu")):
+        if p.stem in SKIP or p.stem.startswith(SKIP_PREFIXES):
+            continue
+        if read_model_description(str(p)).modelExchange is not None:
+            out.append(p.stem)
+    return out
+
+
+def fmpy_signal(times: np.ndarray, inputs: dict[str, np.ndarray]):
+    """Our held inputs as fmpy's input table: at a jump the left value first, then the new one."""
+    if not inputs:
+        return None
+    keys = list(inputs)
+    rows = [(times[0], *(inputs[k][0] for k in keys))]
+    for k in range(1, len(times)):
+        if any(inputs[n][k] != inputs[n][k - 1] for n in keys):
+            rows.append((times[k], *(inputs[n][k - 1] for n in keys)))
+        rows.append((times[k], *(inputs[n][k] for n in keys)))
+    return np.array(rows, dtype=[("time", float)] + [(k, float) for k in keys])
+
+
+def fmpy_reference(path: Path, times: np.ndarray, inputs: dict[str, np.ndarray], names, start=None):
+    """fmpy's model-exchange run on our grid (CVode, relative tolerance 1e-12)."""
+    import fmpy
+
+    return fmpy.simulate_fmu(str(path), fmi_type="ModelExchange", start_time=float(times[0]),
+                             stop_time=float(times[-1]), output_interval=float(times[1] - times[0]),
+                             relative_tolerance=1e-12, record_events=False, output=list(names),
+                             input=fmpy_signal(times, inputs), start_values=dict(start or {}))
+
+
+@dataclass(frozen=True)
+class Row:
+    fmu: str
+    case: str
+    signal: str
+    type: str
+    deviation: dict[str, float]   # solver -> max |ours - reference|
+    ratio: dict[str, float]       # solver -> max deviation / allowed (<= 1: within tolerance)
+    rows: int
+
+
+def _compare(ours, ref, name: str, rtol: float) -> tuple[float, float]:
+    a, b = ours[name], np.asarray(ref[name], dtype=float)
+    bound = rtol * np.abs(b) + FLOOR * max(1.0, float(np.abs(b).max()))
+    diff = np.abs(a - b)
+    return float(diff.max()), float((diff / bound).max())
+
+
+def compare(case: Case, folder: Path = FMU_DIR, solvers=("cvode", "rk4"), cs: bool = True) -> list[Row]:
+    """Every recorded signal of ``case``'s FMU: our runs against fmpy (and ME against CS)."""
+    from fmpy import read_model_description
+
+    from fmu_falsifier.fmu import FmuSystem
+
+    path = folder / f"{case.fmu}.fmu"
+    times = np.arange(int(round(case.horizon / DT)) + 1) * DT
+    inputs = case.inputs(times)
+    dev: dict[str, dict[str, float]] = {}
+    ratio: dict[str, dict[str, float]] = {}
+    with FmuSystem(path, interface="me") as system:
+        names, types = system.output_names, {n: system.variables[n].type for n in system.output_names}
+        ref = fmpy_reference(path, times, inputs, names, case.start)
+        traces = {}
+        for solver in solvers:
+            tr = system.simulate(inputs, times, case.start, solver=solver, **TIGHT)
+            if len(tr.times) != len(ref) or not np.allclose(ref["time"], tr.times, rtol=0, atol=1e-12):
+                raise AssertionError(f"{case.fmu} ({case.label}, {solver}): fmpy recorded {len(ref)} rows, "
+                                     f"we {len(tr.times)}")
+            traces[solver] = tr
+            for n in names:
+                dev.setdefault(n, {})[solver], ratio.setdefault(n, {})[solver] = _compare(tr, ref, n, RTOL)
+    if cs and read_model_description(str(path)).coSimulation is not None and "cvode" in traces:
+        with FmuSystem(path, interface="cs") as cs_system:
+            tr = cs_system.simulate(inputs, times, case.start)
+        me = traces["cvode"]
+        for n in names:
+            if len(tr.times) == len(me.times):
+                dev[n]["cs"], ratio[n]["cs"] = _compare(tr, {n: me[n]}, n, CS_RTOL)
+    return [Row(case.fmu, case.label, n, types[n], dev[n], ratio[n], len(times)) for n in names]
+
+
+def _fmt(v: float | None) -> str:
+    return "—" if v is None else ("0" if v == 0 else f"{v:.1e}")
+
+
+def main(argv: list[str]) -> int:
+    wanted = set(argv)
+    covered = {c.fmu for c in CASES}
+    missing = [n for n in shipped() if n not in covered and not n.endswith(("CS", "NoDD", "NoState"))]
+    if missing:
+        print(f"no parity case for: {', '.join(missing)}", file=sys.stderr)
+    print(f"| FMU | case | signal | type | CVode vs fmpy | RK4 vs fmpy | ratio (≤ 1 passes, RTOL {RTOL:g}, "
+          f"floor {FLOOR:g}) | ME vs CS |")
+    print("|---|---|---|---|---|---|---|---|")
+    worst = 0.0
+    for case in CASES:
+        if wanted and case.fmu not in wanted:
+            continue
+        for r in compare(case):
+            rmax = max(r.ratio["cvode"], r.ratio["rk4"])
+            worst = max(worst, rmax)
+            print(f"| {r.fmu} | {r.case} | {r.signal} | {r.type} | {_fmt(r.deviation['cvode'])} | "
+                  f"{_fmt(r.deviation['rk4'])} | {rmax:.2g} | {_fmt(r.deviation.get('cs'))} |")
+    print(f"\nworst ratio {worst:.3g} ({'all within tolerance' if worst <= 1 else 'OUT OF TOLERANCE'})")
+    return 0 if worst <= 1 else 1
+
+
+if __name__ == "__main__":
+    sys.path.insert(0, str(ROOT))
+    raise SystemExit(main(sys.argv[1:]))

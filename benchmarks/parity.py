@@ -79,6 +79,10 @@ CASES: tuple[Case, ...] = (
     Case("VanDerPol", "no inputs", _none, {"mu": 1.5}),
 )
 
+#: FMUs whose co-simulation is not expected to agree with model exchange, and why
+CS_NOT_COMPARABLE = {"StepEvents": "step events fire where the integrator's steps end; the co-simulation "
+                                   "FMU's internal steps are not the harness's, so the switching differs"}
+
 SKIP_PREFIXES = ("Faulty",)
 SKIP = {"HeatRod100", "HeatRod1000"}  # same equations as HeatRod10, sizes for benchmarks/scale.py
 
@@ -160,7 +164,8 @@ def compare(case: Case, folder: Path = FMU_DIR, solvers=("cvode", "rk4"), cs: bo
             traces[solver] = tr
             for n in names:
                 dev.setdefault(n, {})[solver], ratio.setdefault(n, {})[solver] = _compare(tr, ref, n, RTOL)
-    if cs and read_model_description(str(path)).coSimulation is not None and "cvode" in traces:
+    has_cs = read_model_description(str(path)).coSimulation is not None
+    if cs and has_cs and case.fmu not in CS_NOT_COMPARABLE and "cvode" in traces:
         with FmuSystem(path, interface="cs") as cs_system:
             tr = cs_system.simulate(inputs, times, case.start)
         me = traces["cvode"]

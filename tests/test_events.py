@@ -2,8 +2,8 @@
 
 fmpy is the reference simulator: for every event FMU we build, ``FmuSystem.simulate`` (CVode,
 and RK4 at a small grid step) must give fmpy's model-exchange result on the same output grid,
-every Real output within ``RTOL`` relative plus an absolute floor of ``FLOOR`` times the
-output's largest magnitude (so values crossing zero are compared sensibly).
+every recorded output (Integer, Boolean and Enumeration too) within ``RTOL`` relative plus an
+absolute floor of ``FLOOR`` times the output's largest magnitude (so values crossing zero are compared sensibly).
 """
 
 from __future__ import annotations
@@ -244,11 +244,13 @@ def test_gradient_run_with_events_records_them_and_says_it_is_not_exact(ball):
     assert tr.stages.jac.shape[0] == len(times) - 1 and np.all(np.isfinite(tr.stages.jac))
 
 
-def test_non_real_outputs_are_skipped_with_a_note(ball):
+def test_integer_and_boolean_outputs_and_locals_are_recorded(ball):
+    """Issue 13 item 2: no longer skipped (they used to be left out with a note)."""
     _, system = ball
-    assert system.output_names == ("h", "v")
-    tr = system.simulate({}, np.arange(11) * DT)
-    assert any("bounces (Integer)" in n and "resting (Boolean)" in n for n in tr.info["notes"])
+    assert system.output_names == ("h", "v", "bounces", "resting", "bounce_count", "on_floor")
+    tr = system.simulate({}, np.arange(201) * DT)
+    assert tr["bounces"][-1] == len(tr.events) == 4 and set(np.unique(tr["resting"])) <= {0.0, 1.0}
+    assert not any("not recorded" in n for n in tr.info["notes"])
 
 
 def test_cli_simulate_gives_the_same_ball(ball, tmp_path):

@@ -573,7 +573,21 @@ def run_cs(system, inst, buf, req: RunRequest, state_vr) -> RunResult:
             X[:, k] = np.frombuffer(sval, dtype=float)[:len(state_vr)]
         if k == n - 1:
             break
-        inst.check("fmi2DoStep", f["fmi2DoStep"](c, ctypes.c_double(t), ctypes.c_double(times[k + 1] - t), 1))
+        status = f["fmi2DoStep"](c, ctypes.c_double(t), ctypes.c_double(times[k + 1] - t), 1)
+        if status == 2 and _cs_terminated(inst):   # fmi2Discard + fmi2Terminated: terminateSimulation
+            last = float(inst.fmu.getRealStatus(2))  # fmi2LastSuccessfulTime
+            res = RunResult(X[:, :k + 1], Y[:, :k + 1])
+            res.termination = events.termination_note(last, "fmi2DoStep", float(t))
+            return res
+        inst.check("fmi2DoStep", status)
     if not np.all(np.isfinite(Y)):
         raise FmuError("the outputs became NaN or infinite", fmu=system.name, time=float(times[-1]))
     return RunResult(X, Y)
+
+
+def _cs_terminated(inst) -> bool:
+    """After an ``fmi2DoStep`` that returned ``fmi2Discard``: did the FMU end the simulation?"""
+    try:
+        return bool(inst.fmu.getBooleanStatus(3))   # fmi2Terminated
+    except Exception:  # noqa: BLE001 - an FMU without the status query: the Discard is an error
+        return False

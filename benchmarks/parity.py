@@ -4,7 +4,8 @@ For each FMU in ``fmus/build`` (the shipped ones; the Faulty* variants and the l
 rods excepted) and each input case below, ``FmuSystem.simulate`` with CVode (rtol 1e-12) and
 with RK4 (one step per 0.01 s grid interval) is compared with ``fmpy.simulate_fmu``
 (model exchange, CVode at relative tolerance 1e-12, the same output grid, the inputs held over
-each grid interval as ours are) on every recorded signal: Real, Integer, Boolean (0/1) and
+each grid interval as ours are; Maglev: RK4 with 10 steps per interval, see its note) on every
+recorded signal: Real, Integer, Boolean (0/1) and
 Enumeration outputs and the recorded discrete locals. Where the FMU also has co-simulation, its
 ``fmi2DoStep`` run on the same grid is compared with our model-exchange CVode run.
 
@@ -49,6 +50,8 @@ class Case:
     inputs: Callable[[np.ndarray], dict[str, np.ndarray]]
     start: dict | None = None
     horizon: float = 5.0
+    substeps: int = 1          # RK4 steps per grid interval
+    note: str = ""
 
 
 def _none(t: np.ndarray) -> dict[str, np.ndarray]:
@@ -58,7 +61,10 @@ def _none(t: np.ndarray) -> dict[str, np.ndarray]:
 #: At least one non-trivial input signal for every FMU that has inputs (steps, windows, ramps).
 CASES: tuple[Case, ...] = (
     Case("SteamCondenser", "Fs steps", lambda t: {"Fs": 4.0 - 0.01 * (t >= 1.0) + 0.005 * (t >= 3.0)}),
-    Case("Maglev", "reference steps", lambda t: {"Ref": _window(t, 1.5, 1.0)}),
+    Case("Maglev", "reference steps", lambda t: {"Ref": _window(t, 1.5, 1.0, 0.5, 2.0)}, horizon=1.2,
+         substeps=10, note="the loop (a sampled NN controller that saturates) amplifies round-off: after "
+         "about 1.3 s two CVode runs at rtol 1e-12 (fmpy's and ours) drift apart by more than 1e-6, so "
+         "parity is claimed up to 1.2 s; its fast current needs RK4 steps of 1 ms"),
     Case("FnnNonlinear", "w window", lambda t: {"w": _window(t, 0.5, -0.3)}),
     Case("LinearTest", "two inputs", lambda t: {"u1": _window(t, 1.0, 0.0), "u2": np.round(np.sin(t), 2)}),
     Case("SampledTest", "r window", lambda t: {"r": _window(t, 1.0, 0.2)}),
@@ -157,7 +163,8 @@ def compare(case: Case, folder: Path = FMU_DIR, solvers=("cvode", "rk4"), cs: bo
         ref = fmpy_reference(path, times, inputs, names, case.start)
         traces = {}
         for solver in solvers:
-            tr = system.simulate(inputs, times, case.start, solver=solver, **TIGHT)
+            tr = system.simulate(inputs, times, case.start, solver=solver,
+                                 substeps=case.substeps if solver == "rk4" else 1, **TIGHT)
             if len(tr.times) != len(ref) or not np.allclose(ref["time"], tr.times, rtol=0, atol=1e-12):
                 raise AssertionError(f"{case.fmu} ({case.label}, {solver}): fmpy recorded {len(ref)} rows, "
                                      f"we {len(tr.times)}")

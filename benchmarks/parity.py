@@ -32,7 +32,7 @@ ROOT = Path(__file__).resolve().parent.parent
 FMU_DIR = ROOT / "fmus" / "build"
 RTOL = 1e-6       # relative tolerance against fmpy
 FLOOR = 1e-7      # absolute floor, times max(1, the signal's largest magnitude)
-CS_RTOL = 1e-3    # co-simulation (the FMU's own fixed-step RK4 inside fmi2DoStep) against our ME
+CS_RTOL = RTOL    # co-simulation (the FMU's own fmi2DoStep) against our model-exchange CVode run
 DT = 0.01
 TIGHT = dict(rtol=1e-12, atol=1e-14)
 
@@ -121,12 +121,16 @@ def fmpy_signal(times: np.ndarray, inputs: dict[str, np.ndarray]):
 
 def fmpy_reference(path: Path, times: np.ndarray, inputs: dict[str, np.ndarray], names, start=None):
     """fmpy's model-exchange run on our grid (CVode, relative tolerance 1e-12)."""
+    import contextlib
+    import io
+
     import fmpy
 
-    return fmpy.simulate_fmu(str(path), fmi_type="ModelExchange", start_time=float(times[0]),
-                             stop_time=float(times[-1]), output_interval=float(times[1] - times[0]),
-                             relative_tolerance=1e-12, record_events=False, output=list(names),
-                             input=fmpy_signal(times, inputs), start_values=dict(start or {}))
+    with contextlib.redirect_stdout(io.StringIO()):  # fmpy prints a warning per input not given
+        return fmpy.simulate_fmu(str(path), fmi_type="ModelExchange", start_time=float(times[0]),
+                                 stop_time=float(times[-1]), output_interval=float(times[1] - times[0]),
+                                 relative_tolerance=1e-12, record_events=False, output=list(names),
+                                 input=fmpy_signal(times, inputs), start_values=dict(start or {}))
 
 
 @dataclass(frozen=True)

@@ -110,6 +110,19 @@ def test_co_simulation_only_variants_agree_with_model_exchange(fmu_dir, cs_only)
             assert np.all(np.abs(a[n] - b[n]) <= bound), (cs_only, n, float(np.abs(a[n] - b[n]).max()))
 
 
+def test_integer_and_boolean_outputs_are_usable_in_stl(fmu_dir):
+    from fmu_falsifier.stl import robustness
+
+    with FmuSystem(_built(fmu_dir, "Thermostat")) as system:
+        times = np.arange(501) * parity.DT
+        tr = system.simulate({"T_amb": np.where(times >= 1.0, 25.0, 10.0)}, times)
+    n = tr["switchings"].max()
+    assert n >= 1 and set(np.unique(tr["heater_on"])) == {0.0, 1.0}
+    assert robustness(f"always[0,5](switchings <= {n:g})", tr).value == 0.0
+    rob = robustness("always[0,5](heater_on < 0.5)", tr)
+    assert rob.value == -0.5 and tr["heater_on"][tr.index_of(rob.critical_time)] == 1.0
+
+
 # -- every type through the real CLI -------------------------------------------------------------
 
 def _cli(*args, timeout=300):

@@ -297,7 +297,9 @@ class SampledLoop(MeLoop):
         z = self.z_now()
         u = buf.u_np.copy()
         cols = np.zeros((nx + nz, nx + nz + nu))
-        for j in [*range(nx), *(nx + i for i in self.cols_e), *range(nx + nz, nx + nz + nu)]:
+        # inputs that cannot be set by fmi2SetReal (Integer/Boolean/Enumeration) get zero columns
+        real_u = [nx + nz + i for i in range(nu) if buf.real_input[i]]
+        for j in [*range(nx), *(nx + i for i in self.cols_e), *real_u]:
             out = []
             for sign in (0, 1):
                 self._restore(self.p.state)

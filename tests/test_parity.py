@@ -105,6 +105,10 @@ def test_co_simulation_only_variants_agree_with_model_exchange(fmu_dir, cs_only)
         b = cs.simulate(inputs, times, case.start)
         assert cs.interface == "cs" and a.output_names == b.output_names
         assert len(a.times) == len(b.times)
+        # terminateSimulation: CS's fmi2DoStep -> fmi2Discard + fmi2Terminated ends the trace as ME does
+        assert (a.termination is None) == (b.termination is None), (a.termination, b.termination)
+        if b.termination is not None:
+            assert "fmi2DoStep" in b.termination and b.termination in b.info["notes"]
         for n in a.output_names:
             bound = parity.CS_RTOL * np.abs(a[n]) + parity.FLOOR * max(1.0, float(np.abs(a[n]).max()))
             assert np.all(np.abs(a[n] - b[n]) <= bound), (cs_only, n, float(np.abs(a[n] - b[n]).max()))

@@ -22,7 +22,7 @@ from .problem import Problem
 from .stl.ast import signal_names
 
 #: The variable types the harness can set as searched inputs or start values.
-SETTABLE_TYPES = ("Real",)
+SETTABLE_TYPES = ("Real", "Integer", "Boolean", "Enumeration")
 
 
 class UnsupportedError(FalsifierError, ValueError):
@@ -114,7 +114,7 @@ def unsupported(problem: Problem, *, gradient_mode: str | None = None) -> list[s
         if v is not None and v.type == "String":
             out.append(f"input {name!r} is a String (FMI 2.0 String inputs cannot be searched)")
         elif v is not None and v.type not in SETTABLE_TYPES:
-            out.append(f"input {name!r} is {v.type}; only Real inputs can be searched as signals")
+            out.append(f"input {name!r} is {v.type}; only {', '.join(SETTABLE_TYPES)} inputs can be searched")
     for name in (*problem.initial.names, *problem.fixed_start):
         why = _settable(name, system, md_vars, "start value")
         if why:
@@ -135,7 +135,7 @@ def _skipped(system: Any, names: Iterable[str]) -> str:
     hit = [n for n in names if n in skipped]
     if not hit:
         return ""
-    return "; only Real outputs are read: " + ", ".join(f"{n} is {system.variables[n].type}" for n in hit)
+    return "; String variables are not recorded: " + ", ".join(hit)
 
 
 def require_supported(problem: Problem, *, gradient_mode: str | None = None) -> None:

@@ -59,6 +59,19 @@ class SimulationOptions:
     rtol: float = 1e-6
     atol: float = 1e-8
     substeps: int = 1
+    # how the Jacobians of a gradient are kept, within this budget (fmu.jacobian_storage; None: its default)
+    gradient_memory_mb: float | None = None
+    gradient_storage: str = "auto"
+
+
+def _storage_options(opts: SimulationOptions) -> dict:
+    """The gradient-storage keywords for ``system.simulate`` (none when they are the defaults)."""
+    out = {}
+    if opts.gradient_storage != "auto":
+        out["gradient_storage"] = opts.gradient_storage
+    if opts.gradient_memory_mb is not None:
+        out["gradient_memory_mb"] = opts.gradient_memory_mb
+    return out
 
 
 TIGHT = SimulationOptions(solver="cvode", rtol=1e-12, atol=1e-14)
@@ -139,7 +152,8 @@ class Problem:
             dict(zip(self.inputs.names, candidate.w, strict=True)), self.times,
             start=self.start_values(candidate), solver=opts.solver, rtol=opts.rtol, atol=opts.atol,
             substeps=opts.substeps, record_stages=linearize == "stages",
-            jacobians_at=None if linearize is None else (grid if linearize == "grid" else [n - 1]))
+            jacobians_at=None if linearize is None else (grid if linearize == "grid" else [n - 1]),
+            **_storage_options(opts))
 
     def evaluate(self, candidate: Candidate, options: SimulationOptions | None = None,
                  linearize: str | None = None, stride: int = 1) -> Evaluation:

@@ -36,6 +36,10 @@ import numpy as np
 from ..errors import FmuError
 from . import events, jacobian
 from .events import Event, IndicatorWatch
+from .jacobian import SparsePattern
+from .jacobian_storage import GridJacobians, Stages, keep_below
+
+__all__ = ["MeLoop", "RunRequest", "RunResult", "Stages", "run_cs"]
 
 EVENT_EPS = 1e-9
 
@@ -56,6 +60,12 @@ class RunRequest:
     jac_at: np.ndarray | None = None  # bool mask over grid points
     jac_stages: bool = False
     jac_method: str = "directional"
+    # linearization storage (fmu.jacobian_storage): of the stage Jacobians and of the grid ones
+    storage: str = "dense"
+    grid_storage: str = "dense"
+    pattern: SparsePattern | None = None
+    segment: int = 0              # recompute storage: grid steps per replayed segment
+    checkpoint_every: int = 0     # recompute storage: FMU state snapshots every this many grid points
 
 
 @dataclass
@@ -66,19 +76,8 @@ class RunResult:
     stages: object | None = None
     events: list[Event] = field(default_factory=list)
     termination: str | None = None  # why the run ended early (terminateSimulation), else None
-
-
-@dataclass
-class Stages:
-    """What the exact adjoint of RK4 needs: per grid step, per substep, the 4 stage Jacobians."""
-
-    substeps: int
-    h: np.ndarray                 # (n-1,) substep length of each grid interval
-    jac: np.ndarray               # (n-1, m, 4, nx+ny, nx+nu)
-    state_jumps: list[int]        # grid intervals where an event changed the continuous states
-    # (grid interval, event time) of state events that cut a substep: that substep's stage
-    # Jacobians are those of the uncut trial step, so the exact adjoint is not exact there
-    state_events: list[tuple[int, float]] = field(default_factory=list)
+    # grid index -> (FMU state, next time event) after that point was recorded (recompute storage)
+    checkpoints: dict[int, tuple] = field(default_factory=dict)
 
 
 class MeLoop:
@@ -98,6 +97,7 @@ class MeLoop:
         self.discrete_inputs = [i for i, n in enumerate(names) if variables[n].variability == "discrete"]
         self.continuous_inputs = [i for i in range(len(names)) if i not in self.discrete_inputs]
         self.inputs_now: np.ndarray | None = None
+        self.pattern: SparsePattern | None = None   # set by run: compressed stage Jacobians
 
     # primitive, checked calls ----------------------------------------------------------------
     def rhs(self, t: float, x: np.ndarray) -> np.ndarray:
@@ -148,11 +148,23 @@ class MeLoop:
             return jacobian.directional(inst, buf, self.sys.coloring)
         return jacobian.finite_differences(inst, buf, t, x, u, self.sys.state_scale, self.sys.input_scale)
 
+    def _grid_jacobian(self, t: float, x: np.ndarray, u: np.ndarray, req: RunRequest) -> np.ndarray:
+        """The Jacobian at a grid point: its nonzeros only when the grid storage is sparse."""
+        if req.grid_storage == "sparse" and req.pattern.slices and req.jac_method == "directional":
+            jacobian.set_point(self.inst, self.buf, t, x, u)
+            return jacobian.directional_values(self.inst, self.buf, self.sys.coloring, req.pattern)
+        return self.jacobian(t, x, u, req.jac_method)
+
     def _jacobian_here(self, t: float, x: np.ndarray, u: np.ndarray, method: str) -> np.ndarray:
         """The Jacobian right after ``rhs(t, x)``: the instance already sits at (t, x, u)."""
+        pattern = self.pattern
+        if pattern is not None and pattern.slices and method == "directional":
+            return jacobian.directional_values(self.inst, self.buf, self.sys.coloring, pattern)
         if method == "directional":
-            return jacobian.directional(self.inst, self.buf, self.sys.coloring)
-        return self.jacobian(t, x, u, method)
+            J = jacobian.directional(self.inst, self.buf, self.sys.coloring)
+        else:
+            J = self.jacobian(t, x, u, method)
+        return J if pattern is None else pattern.compress(J)
 
     # the run ---------------------------------------------------------------------------------
     def run(self, req: RunRequest, x0: np.ndarray, next_event: float | None) -> RunResult:
@@ -171,9 +183,12 @@ class MeLoop:
         x = x0.copy()
         m = max(1, int(req.substeps))
         stages = None
+        self.pattern = req.pattern if req.storage == "sparse" else None
         if req.jac_stages:
-            stages = Stages(m, np.diff(times) / m, np.empty((n - 1, m, 4, nx + ny, nx + self.buf.nu)), [])
+            stages = new_stages(req, m, n, nx + ny, nx + self.buf.nu)
             res.stages = stages
+        if req.grid_storage == "sparse":
+            res.jac = GridJacobians(req.pattern)
         cvode = _Cvode(self, x, times[0], req) if req.solver == "cvode" else None
         watching = self.buf.nz > 0
         if watching and cvode is None and self._overrides("_rk4"):
@@ -204,7 +219,10 @@ class MeLoop:
             Y[:, k] = self.outputs()
             kept = k + 1
             if req.jac_at is not None and req.jac_at[k]:
-                res.jac[k] = self.jacobian(t, x, u, req.jac_method)
+                res.jac[k] = self._grid_jacobian(t, x, u, req)
+            if req.checkpoint_every and k % req.checkpoint_every == 0 and k < n - 1:
+                self._set_state(t, x)
+                res.checkpoints[k] = (self.inst.lifecycle("getFMUstate"), next_event)
             if k == n - 1:
                 break
             t_end = times[k + 1]
@@ -241,7 +259,7 @@ class MeLoop:
                 break
             if enter:
                 due.append("step")
-        if stages is not None:  # stage 1 of each interval's first substep is its grid point
+        if stages is not None and stages.storage == "dense":  # stage 1 of each first substep: its grid point
             for k in range(max(kept - 1, 0)):
                 res.jac.setdefault(k, stages.jac[k, 0, 0])
         if self.termination is not None:
@@ -287,10 +305,11 @@ class MeLoop:
         t, function = self.termination
         res.termination = events.termination_note(t, function, last_time)
         res.states, res.outputs = res.states[:, :kept], res.outputs[:, :kept]
-        res.jac = {k: v for k, v in res.jac.items() if k < kept}
+        res.jac = keep_below(res.jac, kept)
         if res.stages is not None:
             st = res.stages
-            st.h, st.jac = st.h[:max(kept - 1, 0)], st.jac[:max(kept - 1, 0)]
+            st.h = st.h[:max(kept - 1, 0)]
+            st.jac = None if st.jac is None else st.jac[:max(kept - 1, 0)]
 
     def _set_state(self, t: float, x: np.ndarray) -> None:
         inst, buf = self.inst, self.buf
@@ -368,7 +387,8 @@ class MeLoop:
         while t < t1:
             s = min(max(bisect.bisect_right(bounds, t) - 1, 0), m - 1)
             e = min(bounds[s + 1], t1)
-            J = stages.jac[k, s] if stages is not None and t == bounds[s] and e == bounds[s + 1] else None
+            J = stages.jac[k, s] if stages is not None and stages.jac is not None and t == bounds[s] \
+                and e == bounds[s + 1] else None
             x_new = self._rk4_step(t, e - t, x, u, J, method)
             if not math.isfinite(x_new.sum()):
                 raise FmuError("the state became NaN or infinite", fmu=self.sys.name, time=e)
@@ -414,7 +434,8 @@ class MeLoop:
         h = (t1 - t0) / m
         method = req.jac_method
         for s in range(m):
-            x = self._rk4_step(t0 + s * h, h, x, u, None if stages is None else stages.jac[k, s], method)
+            J = None if stages is None or stages.jac is None else stages.jac[k, s]
+            x = self._rk4_step(t0 + s * h, h, x, u, J, method)
         if not math.isfinite(x.sum()):
             raise FmuError("the state became NaN or infinite", fmu=self.sys.name, time=t1)
         return x
@@ -441,6 +462,16 @@ class MeLoop:
             k4 = rhs(ts + h, x4)
             J[3] = here(ts + h, x4, u, method)
         return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+def new_stages(req: RunRequest, m: int, n: int, nunk: int, nk: int) -> Stages:
+    """Empty stage storage for ``n - 1`` grid steps of ``m`` substeps in ``req.storage``."""
+    h = np.diff(req.times) / m
+    if req.storage == "sparse":
+        return Stages(m, h, np.empty((n - 1, m, 4, req.pattern.nnz)), [], storage="sparse", pattern=req.pattern)
+    if req.storage == "recompute":
+        return Stages(m, h, None, [], storage="recompute", pattern=req.pattern)
+    return Stages(m, h, np.empty((n - 1, m, 4, nunk, nk)), [])
 
 
 class _Cvode:

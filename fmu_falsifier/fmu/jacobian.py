@@ -124,3 +124,61 @@ def finite_differences(inst, buf, t: float, x: np.ndarray, u: np.ndarray,
         out[:, j] = (fp - fm) / (2 * h)
     set_point(inst, buf, t, x, u)
     return out
+
+
+class SparsePattern:
+    """The nonzero entries of ``[[A, B], [C, D]]`` in the colouring's order: a Jacobian kept as one vector.
+
+    Entry ``e`` of a values vector is ``J[rows[e], cols[e]]``; group ``g`` of the colouring fills
+    ``values[slices[g]]`` from one directional-derivative call. The backward passes need only
+    ``[A, B]ᵀ c`` (:meth:`vjp`), a weighted ``bincount`` over the state-derivative rows.
+    """
+
+    def __init__(self, rows: np.ndarray, cols: np.ndarray, shape: tuple[int, int], nx: int,
+                 slices: list[slice] | None = None, group_rows: list[np.ndarray] | None = None) -> None:
+        self.rows, self.cols = np.asarray(rows, int), np.asarray(cols, int)
+        self.shape, self.nx = shape, nx
+        self.nnz = len(self.rows)
+        self.slices, self.group_rows = slices or [], group_rows or []
+        state = np.flatnonzero(self.rows < nx)
+        self.x_entries, self.x_rows, self.x_cols = state, self.rows[state], self.cols[state]
+
+    @classmethod
+    def from_coloring(cls, coloring: Coloring, nx: int) -> SparsePattern:
+        rows = [r for r, _ in coloring.scatter]
+        cols = [c for _, c in coloring.scatter]
+        bounds = np.cumsum([0] + [len(r) for r in rows])
+        slices = [slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+        return cls(np.concatenate(rows), np.concatenate(cols), coloring.pattern.shape, nx, slices, rows)
+
+    @classmethod
+    def full(cls, nunk: int, nk: int, nx: int) -> SparsePattern:
+        """Every entry: a dense model kept in the compressed form (for tests and the recompute path)."""
+        r, c = np.nonzero(np.ones((nunk, nk), bool))
+        return cls(r, c, (nunk, nk), nx)
+
+    def compress(self, J: np.ndarray) -> np.ndarray:
+        return J[self.rows, self.cols]
+
+    def dense(self, values: np.ndarray) -> np.ndarray:
+        out = np.zeros(self.shape)
+        out[self.rows, self.cols] = values
+        return out
+
+    def vjp(self, values: np.ndarray, c: np.ndarray) -> np.ndarray:
+        """``[A, B]ᵀ c`` (length nx + nu) for the state-derivative cotangent ``c``."""
+        return np.bincount(self.x_cols, weights=values[self.x_entries] * c[self.x_rows],
+                           minlength=self.shape[1])
+
+
+def directional_values(inst, buf, coloring: Coloring, pattern: SparsePattern) -> np.ndarray:
+    """The nonzeros of ``[[A, B], [C, D]]`` (``pattern`` from ``coloring``): one call per colour, no dense matrix."""
+    f, c = inst.functions["fmi2GetDirectionalDerivative"], inst.c
+    nunk = buf.nx + buf.ny
+    out = np.empty(pattern.nnz)
+    sens = buf.sens_np
+    for vr, seed, g, rows, sl in zip(coloring.vr, coloring.seeds, coloring.groups, pattern.group_rows,
+                                     pattern.slices, strict=True):
+        inst.check("fmi2GetDirectionalDerivative", f(c, buf.unknown_vr, nunk, vr, len(g), seed, buf.sens))
+        out[sl] = sens[rows]
+    return out

@@ -21,7 +21,7 @@ import numpy as np
 from ..errors import FmuError, SignalError
 from ..names import did_you_mean
 from ..trace import Trace
-from . import events, jacobian
+from . import events, jacobian, jacobian_storage
 from .archive import open_archive
 from .instance import Buffers, Instance
 from .integrate import MeLoop, RunRequest, run_cs
@@ -31,6 +31,43 @@ from .variables import read_structure, read_variables
 
 SOLVERS = ("rk4", "cvode")
 CROSS_CHECK_RTOL = 1e-5
+
+
+class SegmentReplay:
+    """Re-simulates grid steps ``a..b-1`` of a run from its checkpoint at ``a`` with the stage Jacobians
+    on (the ``recompute`` storage's backward pass). The checkpoint is the FMU state taken at ``a``
+    during the run (``fmi2GetFMUstate``) or, for an FMU without it and a run without events, a fresh
+    initialization put at the recorded grid state. Either way the replay repeats the run's RK4
+    arithmetic from the same state, inputs and discrete state, so its Jacobians are the run's."""
+
+    def __init__(self, system: FmuSystem, req: RunRequest, start: Mapping[str, float], states: np.ndarray,
+                 inner: str, checkpoints: dict[int, tuple]) -> None:
+        self.system, self.req, self.start, self.states, self.inner = system, req, dict(start), states, inner
+        self.checkpoints = checkpoints
+        self.replays = 0
+
+    def __call__(self, a: int, b: int):
+        req, sys = self.req, self.system
+        self.replays += 1
+        base = max((k for k in self.checkpoints if k <= a), default=None)
+        if base is not None:
+            state, next_event = self.checkpoints[base]
+            sys.instance.lifecycle("setFMUstate", state)
+            sys.mark_used()
+        else:
+            base = a
+            _, next_event = sys.initialize(float(req.times[0]), float(req.times[-1]), self.start, req.w[:, 0], None)
+        sub = replace(req, times=req.times[base:b + 1], w=req.w[:, base:b + 1], jac_at=None, jac_stages=True,
+                      storage=self.inner, grid_storage="dense", checkpoint_every=0,
+                      pattern=req.pattern if self.inner == "sparse" else None)
+        res = MeLoop(sys, sys.instance, sys.buffers).run(sub, self.states[:, base].copy(), next_event)
+        if not self.checkpoints and res.events:
+            raise FmuError(f"an event while replaying grid steps {a}..{b - 1} for the gradient; without "
+                           "FMU state checkpoints the recompute storage needs a run without events", fmu=sys.name)
+        st = res.stages
+        if base < a:
+            st.h, st.jac = st.h[a - base:], st.jac[a - base:]
+        return st
 
 
 @dataclass(frozen=True)
@@ -178,6 +215,10 @@ class FmuSystem(VariableNames):
         inst.lifecycle("enterContinuousTimeMode")
         return x0, next_event
 
+    def mark_used(self) -> None:
+        """The instance has been driven (the next :meth:`initialize` resets it first)."""
+        self._used = True
+
     def _event_iteration(self, inst: Instance) -> tuple[np.ndarray, float | None, bool]:
         """The event iteration that ends initialization (termination here is an error, as in fmpy)."""
         update = events.event_iteration(inst, self._buf, self.name)
@@ -216,7 +257,8 @@ class FmuSystem(VariableNames):
     def simulate(self, inputs: Mapping[str, object] | None, times: Sequence[float] | np.ndarray,
                  start: Mapping[str, float] | None = None, *, solver: str = "rk4", rtol: float = 1e-6,
                  atol: float = 1e-8, substeps: int = 1, record_stages: bool = False,
-                 jacobians_at: np.ndarray | None = None, jacobian_method: str = "auto") -> Trace:
+                 jacobians_at: np.ndarray | None = None, jacobian_method: str = "auto",
+                 gradient_storage: str = "auto", gradient_memory_mb: float | None = None) -> Trace:
         """Simulate on the grid ``times`` with inputs held over each grid interval.
 
         ``solver``: ``"rk4"`` (fixed step: ``substeps`` RK4 steps per grid interval; exact discrete
@@ -227,6 +269,11 @@ class FmuSystem(VariableNames):
         :mod:`fmu_falsifier.fmu.integrate`): a grid point records the values after an event at
         that instant, the trace's ``events`` are the event times, and a ``terminateSimulation``
         ends the trace early with the reason in ``termination`` (and in ``info["notes"]``).
+
+        ``gradient_storage`` (``auto``, ``dense``, ``sparse``, ``recompute``) and
+        ``gradient_memory_mb`` (default ``jacobian_storage.DEFAULT_MEMORY_MB``) say how the Jacobians
+        of ``record_stages``/``jacobians_at`` are kept (:mod:`fmu_falsifier.fmu.jacobian_storage`);
+        ``info["gradient_storage"]`` says which ran.
         """
         times = np.asarray(times, dtype=float)
         if times.ndim != 1 or len(times) < 2 or not np.all(np.diff(times) > 0):
@@ -241,6 +288,7 @@ class FmuSystem(VariableNames):
             jac_mask = np.zeros(len(times), bool)
             jac_mask[np.asarray(jacobians_at, int)] = True
         req = RunRequest(times, w, solver, rtol, atol, substeps, jac_mask, record_stages, method)
+        storage = self._choose_storage(req, gradient_storage, gradient_memory_mb)
         x0, next_event = self.initialize(float(times[0]), float(times[-1]), start, w[:, 0],
                                           rtol if solver == "cvode" else None)
         inst = self.instance
@@ -251,14 +299,53 @@ class FmuSystem(VariableNames):
             res = run_cs(self, inst, self._buf, req, self._cs_state_vr())
         else:
             res = MeLoop(self, inst, self._buf).run(req, x0, next_event)
+            if res.stages is not None and req.storage == "recompute" and (res.checkpoints or not res.events):
+                inner = "sparse" if req.pattern is not None else "dense"
+                res.stages.segment = req.segment
+                res.stages.recompute = SegmentReplay(self, req, start, res.states, inner, res.checkpoints)
         kept = res.states.shape[1]
         info = {"start": start, "solver": solver, "rtol": rtol, "atol": atol, "substeps": substeps,
                 "events": res.events, "jacobians": res.jac, "jacobian_method": method,
-                "interface": self.interface, "notes": self._notes(res)}
+                "interface": self.interface, "notes": self._notes(res), "gradient_storage": storage}
         return Trace(times=times[:kept], states=res.states, outputs=res.outputs, inputs=w[:, :kept],
                      state_names=self.state_names, output_names=self.output_names,
                      input_names=self.input_names, stages=res.stages, info=info,
                      events=tuple(e.time for e in res.events), termination=res.termination)
+
+    @property
+    def sparse_pattern(self) -> jacobian.SparsePattern | None:
+        """The colouring's nonzeros of ``[[A, B], [C, D]]`` (``None`` without a useful colouring)."""
+        if getattr(self, "_pattern", None) is None and self.coloring is not None:
+            self._pattern = jacobian.SparsePattern.from_coloring(self.coloring, len(self.state_names))
+        return getattr(self, "_pattern", None)
+
+    def _choose_storage(self, req: RunRequest, requested: str, budget_mb: float | None) -> str | None:
+        """Fill ``req``'s linearization storage (stage and grid Jacobians); the stage one, else the grid one."""
+        nx, nu, ny = len(self.state_names), len(self.input_names), len(self.output_names)
+        n, m = len(req.times), max(1, int(req.substeps))
+        pattern = self.sparse_pattern
+        req.pattern = pattern
+        if requested in ("sparse", "recompute") and pattern is None:
+            req.pattern = jacobian.SparsePattern.full(nx + ny, nx + nu, nx)
+        choice = None
+        if req.jac_stages:
+            req.storage = choice = jacobian_storage.choose_storage(
+                requested, 4 * m * (n - 1), n - 1, nx, nx + ny, nx + nu, pattern, budget_mb,
+                can_recompute=req.solver == "rk4")
+            if choice == "recompute":
+                if requested == "auto":
+                    req.pattern = pattern   # the replayed segments keep the colouring's nonzeros, if any
+                inner = "sparse" if req.pattern is not None else "dense"
+                req.segment = jacobian_storage.segment_steps(
+                    budget_mb, m, nx + ny, nx + nu, req.pattern.nnz if req.pattern else 0, inner)
+                req.checkpoint_every = req.segment if self.capabilities.fmu_state else 0
+        if req.jac_at is not None:
+            grid = "sparse" if requested in ("sparse", "recompute") else jacobian_storage.choose_storage(
+                requested, int(req.jac_at.sum()), n - 1, nx, nx + ny, nx + nu, pattern, budget_mb,
+                can_recompute=False)
+            req.grid_storage = grid
+            choice = choice or grid
+        return choice
 
     def _notes(self, res) -> list[str]:
         """What a reader of the trace must know: early termination, unread outputs, inexact stages."""

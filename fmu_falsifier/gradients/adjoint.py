@@ -39,9 +39,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..fmu.jacobian_storage import GridJacobians
 from ..stl import Robustness
 from ..trace import Trace
-from .continuous import continuous_backward, interpolated_jacobians
+from .continuous import continuous_backward, interpolated_jacobians, interpolated_values, sparse_continuous_backward
 from .discrete import discrete_backward
 from .sampled import sampled_gradient
 from .terminal import COSTS, Gradient, terminal_costate, terminal_sensitivity
@@ -58,7 +59,9 @@ def gradient(trace: Trace, rob: Robustness, *, mode: str = "discrete", cost: str
 
     ``discrete`` needs ``trace.stages`` (simulate with ``record_stages=True``) and the Jacobian at
     the critical grid point; ``continuous`` needs the Jacobians at grid points 0..k*. Both are
-    read from ``trace.info["jacobians"]`` unless ``grid_jacobians`` is given.
+    read from ``trace.info["jacobians"]`` unless ``grid_jacobians`` is given. Dense, compressed
+    (sparse) and recomputed Jacobians (:mod:`fmu_falsifier.fmu.jacobian_storage`) give the same
+    gradient to round-off; ``Gradient.storage`` says which ran.
     """
     if mode not in MODES:
         raise ValueError(f"mode {mode!r}: expected one of {', '.join(MODES)}")
@@ -72,17 +75,30 @@ def gradient(trace: Trace, rob: Robustness, *, mode: str = "discrete", cost: str
     value, g = terminal_sensitivity(trace, rob, cost)
     dw = np.zeros((nu, n))
     if mode == "discrete":
-        if ks not in jac:
+        st = trace.stages
+        storage = getattr(st, "storage", "dense")
+        if ks in jac:
+            jk = jac[ks]
+        elif st is not None and ks < len(st.h):
+            jk = st.grid_jacobian(ks)
+        else:
             raise ValueError(f"no Jacobian at the critical grid point {ks} (t={trace.times[ks]:g}); "
                              "simulate with record_stages=True")
-        lam, du_star = terminal_costate(trace, jac[ks], g, nx)
+        lam, du_star = terminal_costate(trace, jk, g, nx)
         dw[:, ks] += du_star
         lam = discrete_backward(trace, lam, dw, ks)
+    elif isinstance(jac, GridJacobians):
+        storage = "sparse"
+        at_ks = interpolated_values(trace.times, jac.values, ks)(ks)
+        lam, du_star = terminal_costate(trace, jac.pattern.dense(at_ks), g, nx)
+        dw[:, ks] += du_star
+        lam = sparse_continuous_backward(trace, jac, lam, dw, ks, nx)
     else:
+        storage = "dense"
         J = interpolated_jacobians(trace.times, jac, ks)
         lam, du_star = terminal_costate(trace, J[ks], g, nx)
         dw[:, ks] += du_star
         lam = continuous_backward(trace, J, lam, dw, ks, nx)
     dx0 = np.array([lam[trace.state_names.index(s)] if s in trace.state_names else 0.0
                     for s in initial_states])
-    return Gradient(value, dx0, dw, mode, cost, ks)
+    return Gradient(value, dx0, dw, mode, cost, ks, storage)

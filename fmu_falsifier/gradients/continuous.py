@@ -4,10 +4,14 @@ A(t), B(t) interpolated linearly between the grid Jacobians (eq. AB), λ̇ = −
 backward from λ(t*) (RK4 on the grid), and the gradient of each held input sample w_k is
 ∫_{t_k}^{t_{k+1}} B(t)ᵀλ(t) dt (trapezoid). Needs Jacobians at sample times only (every grid
 point, or every ``stride``-th one); approximates the gradient of the exact flow, so it differs
-from the simulation's gradient by the discretization error.
+from the simulation's gradient by the discretization error. Dense grid Jacobians go through
+:func:`continuous_backward` (batched), compressed ones (``GridJacobians``) through
+:func:`sparse_continuous_backward` (no nx × nx matrix); both give the same gradient to round-off.
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 
@@ -53,3 +57,46 @@ def interpolated_jacobians(t: np.ndarray, jac: dict[int, np.ndarray], ks: int) -
         return np.repeat(S, ks + 1, axis=0)
     alpha = ((tt - ts[pos]) / (ts[pos + 1] - ts[pos]))[:, None, None]
     return (1 - alpha) * S[pos] + alpha * S[pos + 1]
+
+
+def sparse_continuous_backward(trace: Trace, jac: Any, lam: np.ndarray, dw: np.ndarray, ks: int,
+                               nx: int) -> np.ndarray:
+    """:func:`continuous_backward` on compressed grid Jacobians (``jac.pattern``, ``jac.values``):
+    the same RK4 on λ̇ = −A(t)ᵀλ and trapezoid for ∫Bᵀλ, by vector–Jacobian products."""
+    if ks == 0:
+        return lam
+    vjp = jac.pattern.vjp
+    values = interpolated_values(trace.times, jac.values, ks)
+    h_all = np.diff(trace.times[: ks + 1])
+    V1 = values(ks)
+    for k in range(ks - 1, -1, -1):
+        h = float(h_all[k])
+        V0 = values(k)
+        Vm = 0.5 * (V0 + V1)
+        g1 = vjp(V1, lam)
+        K1 = g1[:nx]
+        K2 = vjp(Vm, lam + 0.5 * h * K1)[:nx]
+        K3 = vjp(Vm, lam + 0.5 * h * K2)[:nx]
+        K4 = vjp(V0, lam + h * K3)[:nx]
+        lam_k = lam + (h / 6.0) * (K1 + 2 * K2 + 2 * K3 + K4)
+        dw[:, k] += 0.5 * h * (g1[nx:] + vjp(V0, lam_k)[nx:])
+        lam, V1 = lam_k, V0
+    return lam
+
+
+def interpolated_values(t: np.ndarray, values: dict[int, np.ndarray], ks: int):
+    """Eq. (AB) on compressed Jacobians: a function of the grid index, linear in time between samples."""
+    samples = np.array(sorted(values), dtype=int)
+    if len(samples) == 0 or samples[0] != 0 or samples[-1] < ks:
+        raise ValueError(f"continuous mode needs Jacobians at sample times covering grid points "
+                         f"0..{ks}; simulate with jacobians_at including 0 and the last point")
+    ts = t[samples]
+
+    def at(k: int) -> np.ndarray:
+        if k in values:
+            return values[k]
+        p = int(np.clip(np.searchsorted(ts, t[k], side="right") - 1, 0, max(len(ts) - 2, 0)))
+        alpha = (t[k] - ts[p]) / (ts[p + 1] - ts[p])
+        return (1 - alpha) * values[int(samples[p])] + alpha * values[int(samples[p + 1])]
+
+    return at

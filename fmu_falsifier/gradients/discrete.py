@@ -2,8 +2,15 @@
 
 The grid step map x_{k+1} = Φ(x_k, w_k), inputs held over each grid interval, differentiated
 through its four stages with the FMU's Jacobians at the stage points (recorded during the
-simulation with ``record_stages``): :func:`rk4_step_jacobians` gives ∂x_{k+1}/∂x_k and
-∂x_{k+1}/∂w_k, :func:`discrete_backward` sweeps the costate back through them.
+simulation with ``record_stages``). Three storages of those Jacobians
+(:mod:`fmu_falsifier.fmu.jacobian_storage`), one result to round-off:
+
+* ``dense``: :func:`rk4_step_jacobians` gives ∂x_{k+1}/∂x_k and ∂x_{k+1}/∂w_k batched over k,
+  and the costate sweeps back through them (fastest for small models);
+* ``sparse``: the reverse sweep through each step's four stages with the compressed Jacobians
+  (:func:`rk4_step_vjp`: four vector–Jacobian products per substep, no nx × nx matrix);
+* ``recompute``: the same sweep, segment by segment from the end, each segment's stage Jacobians
+  re-simulated from its grid state (``Stages.recompute``).
 """
 
 from __future__ import annotations
@@ -12,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from ..fmu.jacobian_storage import recompute_unavailable
 from ..trace import Trace
 
 
@@ -22,6 +30,19 @@ def discrete_backward(trace: Trace, lam: np.ndarray, dw: np.ndarray, ks: int) ->
         raise ValueError("discrete mode needs the RK4 stage Jacobians: simulate with solver='rk4' "
                          "and record_stages=True")
     nx = lam.shape[0]
+    storage = getattr(st, "storage", "dense")
+    if storage == "sparse":
+        return sparse_backward(st, lam, dw, 0, ks, 0)
+    if storage == "recompute":
+        if st.recompute is None:
+            raise ValueError(recompute_unavailable())
+        b = ks
+        while b > 0:   # segments aligned on the checkpoints, the last one first
+            a = ((b - 1) // st.segment) * st.segment
+            seg = st.recompute(a, b)
+            lam = (sparse_backward if seg.storage == "sparse" else dense_backward)(seg, lam, dw, 0, b - a, a)
+            b = a
+        return lam
     M, N = rk4_step_jacobians(st, nx, ks)
     for k in range(ks - 1, -1, -1):
         dw[:, k] += N[k].T @ lam
@@ -29,16 +50,55 @@ def discrete_backward(trace: Trace, lam: np.ndarray, dw: np.ndarray, ks: int) ->
     return lam
 
 
+def dense_backward(st: Any, lam: np.ndarray, dw: np.ndarray, lo: int, hi: int, offset: int) -> np.ndarray:
+    """The dense sweep over steps ``hi-1..lo`` of ``st``, into ``dw[:, offset + k]``."""
+    M, N = rk4_step_jacobians(st, lam.shape[0], hi)
+    for k in range(hi - 1, lo - 1, -1):
+        dw[:, offset + k] += N[k].T @ lam
+        lam = M[k].T @ lam
+    return lam
+
+
+def sparse_backward(st: Any, lam: np.ndarray, dw: np.ndarray, lo: int, hi: int, offset: int) -> np.ndarray:
+    """The sweep over steps ``hi-1..lo`` of the compressed ``st``, into ``dw[:, offset + k]``."""
+    vjp = st.pattern.vjp
+    nx = lam.shape[0]
+    for k in range(hi - 1, lo - 1, -1):
+        h = float(st.h[k])
+        for s in range(st.substeps - 1, -1, -1):
+            V = st.jac[k, s]
+            lam, gu = rk4_step_vjp(lambda i, c, V=V: vjp(V[i], c), h, lam, nx)
+            dw[:, offset + k] += gu
+    return lam
+
+
+def rk4_step_vjp(vjp, h: float, lam: np.ndarray, nx: int) -> tuple[np.ndarray, np.ndarray]:
+    """(∂x_{k+1}/∂x_k)ᵀλ and (∂x_{k+1}/∂u)ᵀλ of one RK4 step, by reverse sweep through its stages.
+
+    ``vjp(i, c)``: ``[A_i, B_i]ᵀ c`` at stage ``i``. The step is x + h/6 (k1 + 2k2 + 2k3 + k4)
+    with k_i = f(x + c_i h k_{i-1}); the cotangent of each k_i is that of x_{k+1} times its weight
+    plus what the later stage passes back through its argument.
+    """
+    a4 = vjp(3, (h / 6.0) * lam)
+    a3 = vjp(2, (h / 3.0) * lam + h * a4[:nx])
+    a2 = vjp(1, (h / 3.0) * lam + (0.5 * h) * a3[:nx])
+    a1 = vjp(0, (h / 6.0) * lam + (0.5 * h) * a2[:nx])
+    g = a1 + a2 + a3 + a4
+    return lam + g[:nx], g[nx:]
+
+
 def rk4_step_jacobians(st: Any, nx: int, ks: int) -> tuple[np.ndarray, np.ndarray]:
     """∂x_{k+1}/∂x_k and ∂x_{k+1}/∂w_k of the RK4 grid step, batched over k < ks.
 
-    ``st``: the trace's :class:`~fmu_falsifier.fmu.integrate.Stages` (or anything with its
-    ``substeps``, ``h`` and ``jac``; the stage Jacobians may have extra known columns after the
+    ``st``: the trace's dense :class:`~fmu_falsifier.fmu.jacobian_storage.Stages` (or anything with
+    its ``substeps``, ``h`` and ``jac``; the stage Jacobians may have extra known columns after the
     states, which then come out as extra columns of ∂x_{k+1}/∂w_k).
 
     Forward differentiation of the four stages with the stage Jacobians (the same products the
     reverse sweep would form, but as batched matrix products instead of a Python loop).
     """
+    if getattr(st, "storage", "dense") != "dense":
+        raise ValueError(f"the step Jacobians need the dense stage storage; this trace kept {st.storage!r}")
     I = np.eye(nx)
     M = N = None
     for s in range(st.substeps):

@@ -29,6 +29,7 @@ class Gradient:
     mode: str
     cost_kind: str
     critical_index: int
+    storage: str = "dense"   # how the Jacobians were kept: dense, sparse or recompute (fmu.jacobian_storage)
 
 
 def terminal_sensitivity(trace: Trace, rob: Robustness, cost: str) -> tuple[float, dict[str, float]]:

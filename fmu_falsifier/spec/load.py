@@ -34,7 +34,7 @@ SOLVERS = ("rk4", "cvode", "radau", "lsoda")
 
 TOP_KEYS = ("name", "description", "fmu", "horizon", "grid", "seed", "simulation", "confirmation",
             "inputs", "initial", "parameters", "requirements", "search", "budget", "markers")
-SIM_KEYS = ("solver", "rtol", "atol", "substeps")
+SIM_KEYS = ("solver", "rtol", "atol", "substeps", "gradient_memory_mb")
 INPUT_KEYS = ("range", "nominal", "parameterization", "control_points", "varying_times", "min_step",
               "description")
 REQ_KEYS = ("formula", "description")
@@ -270,9 +270,11 @@ def _sim_options(c: Checker, data: dict[str, Any], table: str,
     rtol = c.number(table, t, "rtol", default.rtol, positive=True)
     atol = c.number(table, t, "atol", default.atol, positive=True)
     substeps = c.number(table, t, "substeps", default.substeps, positive=True, integer=True)
+    memory = c.number(table, t, "gradient_memory_mb", default.gradient_memory_mb, positive=True)
     return SimulationOptions(solver=solver, rtol=float(rtol or default.rtol),
                              atol=float(atol or default.atol),
-                             substeps=int(substeps or default.substeps))
+                             substeps=int(substeps or default.substeps),
+                             gradient_memory_mb=None if memory is None else float(memory))
 
 
 def _input(c: Checker, table: str, name: str, d: dict[str, Any], grid: float | None,

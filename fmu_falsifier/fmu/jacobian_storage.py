@@ -1,0 +1,157 @@
+"""Where the Jacobians taken along a trajectory are kept: ``dense``, ``sparse`` or ``recompute``.
+
+``dense``: one ``(nx + ny, nx + nu)`` array per Jacobian (fastest for small models: the backward
+pass is batched matrix products). ``sparse``: the colouring's nonzeros only
+(:class:`~fmu_falsifier.fmu.jacobian.SparsePattern`; a tridiagonal model of n states keeps about
+3n numbers instead of n²). ``recompute``: nothing is kept during the run; the backward pass
+re-simulates the trajectory segment by segment from the recorded grid states (the checkpoints)
+with the Jacobians on, each segment small enough for the memory budget.
+
+``auto`` picks the first that fits the budget (:data:`DEFAULT_MEMORY_MB` unless told): dense
+for a small or dense model, else sparse, else recompute. The trace says which ran
+(``trace.info["gradient_storage"]``, and ``Gradient.storage``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator, MutableMapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .jacobian import SparsePattern
+
+STORAGES = ("auto", "dense", "sparse", "recompute")
+DEFAULT_MEMORY_MB = 1000.0
+#: below this many entries per Jacobian (or above this fill) dense storage is faster than sparse
+SMALL_ENTRIES = 4096
+DENSE_FILL = 0.25
+#: working arrays of the dense backward passes, in (nx, nx) matrices per stored step (batched products)
+DENSE_WORK = 6
+MB = 1e6
+
+
+def stored_bytes(storage: str, jacobians: int, nunk: int, nk: int, nnz: int) -> int:
+    """Bytes of ``jacobians`` Jacobians kept in ``storage`` (``recompute`` keeps none)."""
+    if storage == "dense":
+        return 8 * jacobians * nunk * nk
+    if storage == "sparse":
+        return 8 * jacobians * nnz
+    return 0
+
+
+def working_bytes(storage: str, steps: int, nx: int, nnz: int) -> int:
+    """Bytes the backward pass adds to the stored Jacobians (dense: batched step matrices)."""
+    return 8 * DENSE_WORK * steps * nx * nx if storage == "dense" else 8 * 16 * (nx + nnz)
+
+
+def choose_storage(requested: str, jacobians: int, steps: int, nx: int, nunk: int, nk: int,
+                   pattern: SparsePattern | None, budget_mb: float | None,
+                   can_recompute: bool = True) -> str:
+    """The storage to use for ``jacobians`` Jacobians over ``steps`` grid steps (see the module docstring)."""
+    if requested not in STORAGES:
+        raise ValueError(f"gradient storage {requested!r}: expected one of {', '.join(STORAGES)}")
+    if requested != "auto":
+        return requested
+    budget = (DEFAULT_MEMORY_MB if budget_mb is None else float(budget_mb)) * MB
+    nnz = pattern.nnz if pattern is not None else nunk * nk
+
+    def need(s: str) -> int:
+        return stored_bytes(s, jacobians, nunk, nk, nnz) + working_bytes(s, steps, nx, nnz)
+
+    small = nunk * nk <= SMALL_ENTRIES or nnz >= DENSE_FILL * nunk * nk
+    if need("dense") <= budget and (pattern is None or small):
+        return "dense"
+    if pattern is not None and need("sparse") <= budget:
+        return "sparse"
+    if need("dense") <= budget:
+        return "dense"
+    return "recompute" if can_recompute else ("sparse" if pattern is not None else "dense")
+
+
+def segment_steps(budget_mb: float | None, substeps: int, nunk: int, nk: int, nnz: int, inner: str) -> int:
+    """Grid steps per recomputed segment: as many as keep one segment's Jacobians within the budget."""
+    budget = (DEFAULT_MEMORY_MB if budget_mb is None else float(budget_mb)) * MB
+    per_step = stored_bytes(inner, 4 * substeps, nunk, nk, nnz)
+    if inner == "dense":
+        per_step += working_bytes("dense", 1, min(nunk, nk), nnz)
+    return max(1, int(0.5 * budget // max(per_step, 1)))
+
+
+@dataclass
+class Stages:
+    """What the exact adjoint of RK4 needs: per grid step, per substep, the 4 stage Jacobians.
+
+    ``jac`` is ``(n-1, m, 4, nx+ny, nx+nu)`` (dense), ``(n-1, m, 4, nnz)`` values of ``pattern``
+    (sparse) or ``None`` (recompute: ``recompute(a, b)`` returns the :class:`Stages` of grid steps
+    ``a..b-1``, re-simulated from the grid state at ``a``; ``segment`` steps at a time).
+    """
+
+    substeps: int
+    h: np.ndarray                 # (n-1,) substep length of each grid interval
+    jac: np.ndarray | None
+    state_jumps: list[int]        # grid intervals where an event changed the continuous states
+    # (grid interval, event time) of state events that cut a substep: that substep's stage
+    # Jacobians are those of the uncut trial step, so the exact adjoint is not exact there
+    state_events: list[tuple[int, float]] = field(default_factory=list)
+    storage: str = "dense"
+    pattern: SparsePattern | None = None
+    recompute: Callable[[int, int], Stages] | None = None
+    segment: int = 0
+
+    def grid_jacobian(self, k: int) -> np.ndarray:
+        """The dense Jacobian at grid point ``k`` (the first stage of its interval's first substep)."""
+        if self.storage == "recompute":
+            if self.recompute is None:
+                raise ValueError(recompute_unavailable())
+            return self.recompute((k // self.segment) * self.segment if self.segment else k, k + 1
+                                  ).grid_jacobian(-1)
+        J = self.jac[k, 0, 0]
+        return J if self.storage == "dense" else self.pattern.dense(J)
+
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state["recompute"] = None   # a live FMU instance does not cross processes
+        return state
+
+
+def recompute_unavailable() -> str:
+    return ("the trace keeps no Jacobians (gradient storage 'recompute') and cannot re-simulate them "
+            "here (a run with events, or a trace from another process); raise the gradient memory "
+            "budget or use storage 'sparse'")
+
+
+class GridJacobians(MutableMapping):
+    """Jacobians at grid points, kept as the values of ``pattern``; reading one gives it dense."""
+
+    def __init__(self, pattern: SparsePattern) -> None:
+        self.pattern = pattern
+        self.values: dict[int, np.ndarray] = {}
+
+    def __getitem__(self, k: int) -> np.ndarray:
+        return self.pattern.dense(self.values[k])
+
+    def __setitem__(self, k: int, v: np.ndarray) -> None:
+        v = np.asarray(v)
+        self.values[k] = self.pattern.compress(v) if v.ndim == 2 else v
+
+    def __delitem__(self, k: int) -> None:
+        del self.values[k]
+
+    def __iter__(self) -> Iterator[int]:
+        return iter(self.values)
+
+    def __len__(self) -> int:
+        return len(self.values)
+
+    def keep_below(self, kept: int) -> GridJacobians:
+        out = GridJacobians(self.pattern)
+        out.values = {k: v for k, v in self.values.items() if k < kept}
+        return out
+
+
+def keep_below(jac: MutableMapping, kept: int) -> MutableMapping:
+    """The grid Jacobians of the points before ``kept`` (without densifying compressed ones)."""
+    if isinstance(jac, GridJacobians):
+        return jac.keep_below(kept)
+    return {k: v for k, v in jac.items() if k < kept}

@@ -1,12 +1,12 @@
 """Scale benchmark (issue 15): what one simulation and one gradient cost on the heat rod, n = 10 ... 1000 cells.
 
 Run: ``python benchmarks/scale.py [--json FILE] [--sizes 10,100,1000] [--modes discrete,continuous,continuous10]
-[--jacobians coloured|dense|both] [--budget-gb 4] [--force] [--repeat N]``
+[--jacobians coloured|dense|both] [--gradient-memory MB] [--budget-gb 4] [--force] [--repeat N]``
 
-For each size n (the FMU ``HeatRod<n>`` of ``specs/heat_rod_<n>.toml``) and each gradient mode that runs
-today (``discrete``: exact RK4 adjoint with the Jacobians at every stage; ``continuous``: the paper's
-costate with Jacobians at every grid point; ``continuous10``: at every 10th) it measures, each in a child
-process of its own that does only that (``resource.getrusage`` max RSS of the child):
+For each size n (the FMU ``HeatRod<n>`` of ``specs/heat_rod_<n>.toml``) and each gradient mode
+(``discrete``: exact RK4 adjoint with the Jacobians at every stage; ``continuous``: the paper's costate
+with Jacobians at every grid point; ``continuous10``: at every 10th) it measures, each in a child process of
+its own that does only that (``resource.getrusage`` max RSS of the child):
 
 * ``simulate_s``: one plain simulation of the 35 s horizon on the 0.01 s grid (best of ``--repeat``);
 * ``gradient_s``: linearization + adjoint, i.e. the simulation with the Jacobians taken in the loop plus
@@ -21,13 +21,13 @@ process of its own that does only that (``resource.getrusage`` max RSS of the ch
   input sample (and searchable start value), plus one.
 
 Times are CPU seconds of the child (BLAS limited to one thread: the machine is shared; wall seconds are in
-the JSON too). Before a child runs, its memory is estimated from today's storage (``estimate_bytes``: dense
-Jacobians, four per RK4 stage in ``discrete`` mode) and the working arrays of today's backward passes; a
-mode whose estimate exceeds the budget (in GB of 10⁹ bytes) prints ``skipped: would need X GB``. At n = 100
-the estimates exceed the measured peaks (less the baseline) by 10 to 35 %. ``--force`` runs it anyway
-(e.g. once the sparse or recomputing adjoint of issue 15 lands and the estimate is out of date); every child
-runs under an address-space limit of the budget plus ``AS_MARGIN_GB``, so an underestimate fails with a
-MemoryError instead of exhausting the machine.
+the JSON too). Each gradient runs with the harness's memory budget ``--gradient-memory`` (MB, default the
+harness's 1000), which picks how the Jacobians are kept (``fmu.jacobian_storage``: dense, sparse, or
+recomputed segment by segment); the row's ``gradient_storage`` says which ran. Before a child runs, its
+memory is estimated for that storage (``estimate_bytes``: stored Jacobians, backward-pass arrays, trace);
+a mode whose estimate exceeds ``--budget-gb`` (GB of 10⁹ bytes) prints ``skipped: would need X GB``.
+``--force`` runs it anyway; every child runs under an address-space limit of the budget plus
+``AS_MARGIN_GB``, so an underestimate fails with a MemoryError instead of exhausting the machine.
 
 The gradient is taken at a fixed candidate: the coolant at 20 degC, swinging between 10 and 30 degC with
 the loop's ringing period (1.1 s) from 28 s on, so that the critical time t* lies near the end of the horizon
@@ -43,13 +43,14 @@ import resource
 import subprocess
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 from _common import fmu
 
 from fmu_falsifier import Candidate, FmuSystem, Problem, load_spec, robustness
+from fmu_falsifier.fmu import jacobian_storage as js
 from fmu_falsifier.gradients import gradient
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -58,10 +59,6 @@ AS_MARGIN_GB = 3.0          # interpreter, numpy/BLAS and the FMU map this much 
 #: mode name -> (Problem.simulate's linearize, adjoint mode, Jacobian stride)
 MODES = {"discrete": ("stages", "discrete", 1), "continuous": ("grid", "continuous", 1),
          "continuous10": ("grid", "continuous", 10)}
-#: working arrays of today's backward passes, in units of one (nx, nx) matrix per grid step (measured by this
-#: script at n = 100: the batched step Jacobians and stage products, the interpolated Jacobian stack)
-WORK_DISCRETE = 6
-WORK_CONTINUOUS = 8
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
@@ -74,33 +71,51 @@ class Sizes:
     nu: int
     ny: int
     substeps: int
+    nnz: int | None = None   # nonzeros of [[A, B], [C, D]] kept by the colouring (None: no colouring)
 
 
-def stored_bytes(mode: str, s: Sizes) -> int:
-    """The dense Jacobians today's harness keeps along the trajectory for one gradient."""
+def jacobian_count(mode: str, s: Sizes) -> int:
     _, _, stride = MODES[mode]
-    block = (s.nx + s.ny) * (s.nx + s.nu) * 8
     steps = s.points - 1
-    if mode == "discrete":
-        return steps * s.substeps * 4 * block       # four stage Jacobians per RK4 step
-    return (steps // stride + 2) * block
+    return steps * s.substeps * 4 if mode == "discrete" else steps // stride + 2
 
 
-def estimate_bytes(mode: str, s: Sizes) -> int:
-    """Memory of one gradient in today's harness: the stored Jacobians and the backward pass's arrays."""
-    square = (s.points - 1) * s.nx * s.nx * 8
-    if mode == "discrete":
-        return stored_bytes(mode, s) + WORK_DISCRETE * square
-    interpolated = s.points * (s.nx + s.ny) * (s.nx + s.nu) * 8   # the Jacobian at every grid point
-    return stored_bytes(mode, s) + interpolated + WORK_CONTINUOUS * square
+def storage_of(mode: str, s: Sizes, memory_mb: float) -> str:
+    """The storage the harness picks for this gradient (``fmu.jacobian_storage.choose_storage``)."""
+    pattern = None if s.nnz is None else type("Pattern", (), {"nnz": s.nnz})()
+    return js.choose_storage("auto", jacobian_count(mode, s), s.points - 1, s.nx, s.nx + s.ny, s.nx + s.nu,
+                             pattern, memory_mb, can_recompute=mode == "discrete")
 
 
-def heat_rod_problem(n: int, dense: bool) -> Problem:
-    """The problem of ``specs/heat_rod_<n>.toml``, its FMU opened with or without the column colouring."""
+def stored_bytes(mode: str, s: Sizes, memory_mb: float = js.DEFAULT_MEMORY_MB) -> int:
+    """The Jacobians the harness keeps along the trajectory for one gradient, in the storage it picks
+    (recompute: one replayed segment, at most half the budget)."""
+    storage = storage_of(mode, s, memory_mb)
+    nnz = s.nnz if s.nnz is not None else (s.nx + s.ny) * (s.nx + s.nu)
+    if storage == "recompute":
+        return int(0.5 * memory_mb * js.MB)
+    return js.stored_bytes(storage, jacobian_count(mode, s), s.nx + s.ny, s.nx + s.nu, nnz)
+
+
+def estimate_bytes(mode: str, s: Sizes, memory_mb: float = js.DEFAULT_MEMORY_MB) -> int:
+    """Memory of one gradient: the stored Jacobians, the backward pass's arrays, the trace."""
+    storage = storage_of(mode, s, memory_mb)
+    nnz = s.nnz if s.nnz is not None else (s.nx + s.ny) * (s.nx + s.nu)
+    work = js.working_bytes(storage, s.points - 1, s.nx, nnz)
+    if storage == "dense" and mode != "discrete":   # the interpolated Jacobian at every grid point
+        work += s.points * (s.nx + s.ny) * (s.nx + s.nu) * 8
+    trace = 8 * s.points * (s.nx + s.ny + 2 * s.nu)
+    return stored_bytes(mode, s, memory_mb) + work + trace
+
+
+def heat_rod_problem(n: int, dense: bool, memory_mb: float = js.DEFAULT_MEMORY_MB) -> Problem:
+    """The problem of ``specs/heat_rod_<n>.toml``, its FMU opened with or without the column colouring,
+    its gradients kept within ``memory_mb``."""
     spec = load_spec(ROOT / "specs" / f"heat_rod_{n}.toml")
     path = fmu(f"HeatRod{n}")
+    options = replace(spec.simulation, gradient_memory_mb=memory_mb)
     return Problem(FmuSystem(path, sparse_jacobians=not dense), spec.requirement().requirement(),
-                   spec.input_space(), options=spec.simulation, confirm_options=spec.confirmation,
+                   spec.input_space(), options=options, confirm_options=spec.confirmation,
                    name=spec.name)
 
 
@@ -125,7 +140,7 @@ def timed(f, *args, **kwargs):
 
 def child(job: dict) -> dict:
     """One measurement, in this (child) process: a plain simulation, or one gradient in one mode."""
-    problem = heat_rod_problem(job["n"], job["dense"])
+    problem = heat_rod_problem(job["n"], job["dense"], job.get("memory_mb", js.DEFAULT_MEMORY_MB))
     cand = benchmark_candidate(problem)
     repeat = max(1, int(job["repeat"]))
     if job["mode"] == "simulate":
@@ -142,7 +157,8 @@ def child(job: dict) -> dict:
         grad, adj_cpu, adj_wall = timed(gradient, trace, rob, mode=mode)
         run = {"linearized_simulation_s": lin_cpu, "adjoint_s": adj_cpu,
                "linearized_simulation_wall_s": lin_wall, "adjoint_wall_s": adj_wall,
-               "critical_time": float(trace.times[grad.critical_index]), "robustness": float(rob.value)}
+               "critical_time": float(trace.times[grad.critical_index]), "robustness": float(rob.value),
+               "gradient_storage": grad.storage}
         if best is None or lin_cpu + adj_cpu < best["linearized_simulation_s"] + best["adjoint_s"]:
             best = run
         del trace, rob, grad  # the next repetition must not see this one's arrays in its peak
@@ -173,12 +189,13 @@ def run_child(job: dict, limit_bytes: int, timeout: float) -> dict:
 
 def sizes_of(problem: Problem) -> Sizes:
     s = problem.system
+    pattern = s.sparse_pattern
     return Sizes(len(problem.times), len(s.state_names), len(s.input_names), len(s.output_names),
-                 int(problem.options.substeps))
+                 int(problem.options.substeps), None if pattern is None else pattern.nnz)
 
 
 def measure(n: int, modes: list[str], dense_options: list[bool], budget: int, force: bool, repeat: int,
-            timeout: float) -> list[dict]:
+            timeout: float, memory_mb: float = js.DEFAULT_MEMORY_MB) -> list[dict]:
     """The rows of one size n."""
     limit = int(budget + AS_MARGIN_GB * GB)
     rows = []
@@ -199,15 +216,16 @@ def measure(n: int, modes: list[str], dense_options: list[bool], budget: int, fo
                      "simulate_wall_s": sim["simulate_wall_s"]})
         print(format_row(rows[-1]), flush=True)
         for mode in modes:
-            est = estimate_bytes(mode, sz)
+            est = estimate_bytes(mode, sz, memory_mb)
+            stored = stored_bytes(mode, sz, memory_mb)
             row = {**base, "mode": mode, "simulate_s": sim["simulate_s"], "gradient_s": None,
                    "gradient_sims": None, "peak_mb": None, "estimate_mb": est / 2 ** 20,
-                   "stored_mb": stored_bytes(mode, sz) / 2 ** 20}
+                   "stored_mb": stored / 2 ** 20, "gradient_storage": storage_of(mode, sz, memory_mb)}
             if est > budget and not force:
-                row["skipped"] = (f"would need {est / GB:.1f} GB (stored Jacobians "
-                                  f"{stored_bytes(mode, sz) / GB:.1f} GB)")
+                row["skipped"] = f"would need {est / GB:.1f} GB (stored Jacobians {stored / GB:.1f} GB)"
             else:
-                res = run_child({"n": n, "dense": dense, "mode": mode, "repeat": repeat}, limit, timeout)
+                res = run_child({"n": n, "dense": dense, "mode": mode, "repeat": repeat, "memory_mb": memory_mb},
+                                limit, timeout)
                 if "error" in res:
                     row["failed"] = res["error"]
                 else:
@@ -219,7 +237,7 @@ def measure(n: int, modes: list[str], dense_options: list[bool], budget: int, fo
 
 
 HEADER = (f"{'n':>5} {'mode':<13} {'jacobians':<9} {'simulate_s':>10} {'gradient_s':>10} {'grad/sim':>8} "
-          f"{'peak_mb':>8} {'est_mb':>8} {'calls/pt':>8} {'fd_sims':>8}")
+          f"{'peak_mb':>8} {'est_mb':>8} {'calls/pt':>8} {'fd_sims':>8} storage")
 
 
 def format_row(r: dict) -> str:
@@ -229,7 +247,8 @@ def format_row(r: dict) -> str:
 
     text = (f"{r['n']:>5} {r['mode']:<13} {r['jacobians']:<9} {num(r['simulate_s'], '10.3f')} "
             f"{num(r['gradient_s'], '10.2f')} {num(r['gradient_sims'], '8.2f')} {num(r['peak_mb'], '8.0f')} "
-            f"{num(r['estimate_mb'], '8.0f')} {r['jacobian_calls_per_point']:>8} {r['fd_gradient_sims']:>8}")
+            f"{num(r['estimate_mb'], '8.0f')} {r['jacobian_calls_per_point']:>8} {r['fd_gradient_sims']:>8} "
+            f"{r.get('gradient_storage') or '-'}")
     for key in ("skipped", "failed"):
         if key in r:
             text += f"   {key}: {r[key]}"
@@ -244,6 +263,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--jacobians", choices=("coloured", "dense", "both"), default="coloured",
                     help="Jacobians by the column colouring (default), one column per call, or both")
     ap.add_argument("--budget-gb", type=float, default=4.0, help="memory budget of one gradient (GB)")
+    ap.add_argument("--gradient-memory", type=float, default=js.DEFAULT_MEMORY_MB, metavar="MB",
+                    help="the harness's gradient memory budget (MB): picks dense, sparse or recompute storage")
     ap.add_argument("--force", action="store_true", help="run modes whose estimate exceeds the budget")
     ap.add_argument("--repeat", type=int, default=1, help="gradients per mode, the best counts (simulations: 3+)")
     ap.add_argument("--timeout", type=float, default=3600.0, help="seconds per child process")
@@ -268,7 +289,8 @@ def main(argv: list[str] | None = None) -> int:
     print(HEADER, flush=True)
     rows = []
     for n in sizes:
-        rows += measure(n, modes, dense, int(args.budget_gb * GB), args.force, args.repeat, args.timeout)
+        rows += measure(n, modes, dense, int(args.budget_gb * GB), args.force, args.repeat, args.timeout,
+                        args.gradient_memory)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(rows, indent=1) + "\n")

@@ -29,6 +29,7 @@ import numpy as np
 
 from .errors import FalsifierError
 from .gradient_modes import discrete_state_policy, warn_held_frozen
+from .gradients.adjoint import gradient
 from .gradients.discrete import rk4_step_jacobians
 from .parameterization import parameter_differences
 from .problem import Candidate, Evaluation, Problem
@@ -166,6 +167,8 @@ def linearized_worst_case(problem: Problem, cand: Candidate, tr, *, parameteriza
     """The linearized worst case around ``cand`` from its trace ``tr`` (simulated with
     ``linearize="stages"``): no simulation of its own."""
     formula = problem.requirement.formula
+    if getattr(tr.stages, "storage", "dense") != "dense":
+        return critical_sample_worst_case(problem, cand, tr, parameterization=parameterization)
     nominal = float(robustness(formula, tr).value)
     nx, nu, n = len(tr.state_names), len(tr.input_names), len(tr.times)
     sig = tr.signals()
@@ -247,6 +250,37 @@ def linearized_worst_case(problem: Problem, cand: Candidate, tr, *, parameteriza
     return LinearizedWorstCase(nominal, float(est.value), vertex,
                                None if est.critical_time is None else float(est.critical_time),
                                str(preds[i_star]) if preds else None)
+
+
+def critical_sample_worst_case(problem: Problem, cand: Candidate, tr, *, parameterization=None
+                               ) -> LinearizedWorstCase:
+    """The linearized worst case of the nominal critical predicate at its critical sample only.
+
+    What :func:`linearized_worst_case` does for a trace whose stage Jacobians are kept sparse or
+    recomputed (a large model, :mod:`fmu_falsifier.fmu.jacobian_storage`): the full estimate sweeps
+    one costate per (predicate, sample), n² of them with dense nx × nx step matrices, which does not
+    scale; this one sweeps one, the gradient's, in the same storage. It can miss a worse sample
+    elsewhere, so it is a cheaper estimate, not a bound.
+    """
+    rob = robustness(problem.requirement.formula, tr)
+    nominal = float(rob.value)
+    if rob.critical_index is None:
+        return LinearizedWorstCase(nominal, nominal, cand, None, None)
+    c = gradient(tr, rob, mode="discrete", cost="robustness").dw   # ∂ρ/∂w, t* held
+    if parameterization is None:
+        lo, hi = problem.inputs.lower[:, None], problem.inputs.upper[:, None]
+        change = np.minimum(c * (lo - cand.w), c * (hi - cand.w)).sum()
+        w = np.where(c == 0, cand.w, np.where(c > 0, lo, hi))
+        vertex = Candidate(cand.x0, w, origin="margin-vertex")
+    else:
+        theta0 = cand.params if cand.params is not None else parameterization.nominal()
+        ct = np.einsum("uk,ukd->d", c, _param_jacobian(parameterization, theta0))
+        change = np.minimum(ct * (parameterization.lower - theta0), ct * (parameterization.upper - theta0)).sum()
+        theta = np.where(ct > 0, parameterization.lower, np.where(ct < 0, parameterization.upper, theta0))
+        vertex = parameterization.candidate(theta, origin="margin-vertex")
+    return LinearizedWorstCase(nominal, nominal + float(change), vertex,
+                               None if rob.critical_time is None else float(rob.critical_time),
+                               rob.critical_predicate_text)
 
 
 def _signals_of(p: Predicate) -> set[str]:

@@ -73,8 +73,6 @@ def segment_steps(budget_mb: float | None, substeps: int, nunk: int, nk: int, nn
     """Grid steps per recomputed segment: as many as keep one segment's Jacobians within the budget."""
     budget = (DEFAULT_MEMORY_MB if budget_mb is None else float(budget_mb)) * MB
     per_step = stored_bytes(inner, 4 * substeps, nunk, nk, nnz)
-    if inner == "dense":
-        per_step += working_bytes("dense", 1, min(nunk, nk), nnz)
     return max(1, int(0.5 * budget // max(per_step, 1)))
 
 

@@ -51,11 +51,15 @@ def discrete_backward(trace: Trace, lam: np.ndarray, dw: np.ndarray, ks: int) ->
 
 
 def dense_backward(st: Any, lam: np.ndarray, dw: np.ndarray, lo: int, hi: int, offset: int) -> np.ndarray:
-    """The dense sweep over steps ``hi-1..lo`` of ``st``, into ``dw[:, offset + k]``."""
-    M, N = rk4_step_jacobians(st, lam.shape[0], hi)
+    """The reverse sweep over steps ``hi-1..lo`` of the dense ``st``, into ``dw[:, offset + k]``
+    (matrix–vector products: a replayed segment of a large model never forms nx × nx products)."""
+    nx = lam.shape[0]
     for k in range(hi - 1, lo - 1, -1):
-        dw[:, offset + k] += N[k].T @ lam
-        lam = M[k].T @ lam
+        h = float(st.h[k])
+        for s in range(st.substeps - 1, -1, -1):
+            J = st.jac[k, s]
+            lam, gu = rk4_step_vjp(lambda i, c, J=J: c @ J[i, :nx], h, lam, nx)
+            dw[:, offset + k] += gu
     return lam
 
 

@@ -39,6 +39,7 @@ class Counters:
     failed_simulations: int = 0
     linearizations: int = 0
     confirmations: int = 0
+    gradient_storage: list[str] = field(default_factory=list)   # how linearized runs kept their Jacobians
     started: float = field(default_factory=time.perf_counter)
 
     @property

@@ -146,7 +146,7 @@ def _unconfirmed(result: Result) -> list[dict[str, Any]]:
 #: The keys of :func:`run_document` taken from :meth:`Result.summary <fmu_falsifier.search.base.Result.summary>`.
 RUN_SUMMARY_KEYS = ("falsified", "robustness", "critical_time", "critical_predicate", "simulations",
                     "failed_simulations", "linearizations", "wall_seconds", "stop_reason",
-                    "confirmed_robustness")
+                    "confirmed_robustness", "gradient_storage")
 
 
 def run_document(result: Result, *, spec: str | Path, requirement: str, seed: int | None,

@@ -80,6 +80,9 @@ def add_search_options(p: argparse.ArgumentParser, method: bool = True) -> None:
     add_isolate_option(p)
     p.add_argument("--no-margin", action="store_true",
                    help="skip the linearized worst-case margin (two extra simulations)")
+    p.add_argument("--gradient-memory", type=positive_float, metavar="MB",
+                   help="memory budget of one gradient's Jacobians (default 1000 MB): dense, sparse or "
+                   "recomputed storage, whichever fits (overrides [simulation] gradient_memory_mb)")
 
 
 # -- values --------------------------------------------------------------------------------------

@@ -44,6 +44,7 @@ def run_one(spec: Spec, requirement: str, args: argparse.Namespace, out: str | N
     """Falsify one requirement of a spec; write artifacts under ``out``; the run --json object."""
     from ..search.base import falsify
 
+    spec = with_gradient_memory(spec, getattr(args, "gradient_memory", None))
     problem = spec.problem(requirement)
     strategy = spec.strategy(args.method)
     budget = spec.budget(max_simulations=args.max_sims, max_seconds=args.time_limit)
@@ -65,6 +66,15 @@ def run_one(spec: Spec, requirement: str, args: argparse.Namespace, out: str | N
     elif result.falsified:
         doc["counterexample"] = inline_counterexample(problem.times, problem.inputs.names, result.best.candidate.w)
     return doc
+
+
+def with_gradient_memory(spec: Spec, memory_mb: float | None) -> Spec:
+    """``spec`` with ``--gradient-memory`` in its simulation options (issue 15), if given."""
+    if memory_mb is None:
+        return spec
+    import dataclasses
+
+    return dataclasses.replace(spec, simulation=dataclasses.replace(spec.simulation, gradient_memory_mb=memory_mb))
 
 
 def _margin(problem: Any) -> Any:

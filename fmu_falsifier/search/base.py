@@ -68,6 +68,9 @@ class SearchContext:
         self.counters.simulations += 1
         if linearize is not None:
             self.counters.linearizations += 1
+            storage = ev.trace.info.get("gradient_storage") if ev.trace is not None else None
+            if storage and storage not in self.counters.gradient_storage:
+                self.counters.gradient_storage.append(storage)
         ev.index = self.counters.simulations
         if ev.failed:
             self.counters.failed_simulations += 1
@@ -228,6 +231,7 @@ class Result:
     unconfirmed: list[Evaluation] = field(default_factory=list)
     confirmed_robustness: float | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+    gradient_storage: str | None = None   # dense, sparse, recompute (joined by + if several ran)
 
     @property
     def robustness(self) -> float:
@@ -253,6 +257,7 @@ class Result:
             "method": self.method,
             "seed": self.seed,
             "stop_reason": self.stop_reason,
+            "gradient_storage": self.gradient_storage,
         }
 
 
@@ -278,4 +283,5 @@ def falsify(problem: Problem, *, search: Strategy, budget: Budget | None = None,
         failed_simulations=ctx.counters.failed_simulations, linearizations=ctx.counters.linearizations,
         wall_seconds=time.perf_counter() - t0, seed=seed, method=getattr(search, "name", "search"),
         stop_reason=reason, history=ctx.history, unconfirmed=ctx.unconfirmed,
-        confirmed_robustness=None if ctx.falsification is None else ctx.falsification.confirmed_value)
+        confirmed_robustness=None if ctx.falsification is None else ctx.falsification.confirmed_value,
+        gradient_storage="+".join(ctx.counters.gradient_storage) or None)

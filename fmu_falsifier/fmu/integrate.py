@@ -37,7 +37,7 @@ from ..errors import FmuError
 from . import events, jacobian
 from .events import Event, IndicatorWatch
 from .jacobian import SparsePattern
-from .jacobian_storage import GridJacobians, Stages, keep_below
+from .jacobian_storage import GridJacobians, Stages, keep_below, stage_buffer
 
 __all__ = ["MeLoop", "RunRequest", "RunResult", "Stages", "run_cs"]
 
@@ -468,10 +468,10 @@ def new_stages(req: RunRequest, m: int, n: int, nunk: int, nk: int) -> Stages:
     """Empty stage storage for ``n - 1`` grid steps of ``m`` substeps in ``req.storage``."""
     h = np.diff(req.times) / m
     if req.storage == "sparse":
-        return Stages(m, h, np.empty((n - 1, m, 4, req.pattern.nnz)), [], storage="sparse", pattern=req.pattern)
+        return Stages(m, h, stage_buffer((n - 1, m, 4, req.pattern.nnz)), [], storage="sparse", pattern=req.pattern)
     if req.storage == "recompute":
         return Stages(m, h, None, [], storage="recompute", pattern=req.pattern)
-    return Stages(m, h, np.empty((n - 1, m, 4, nunk, nk)), [])
+    return Stages(m, h, stage_buffer((n - 1, m, 4, nunk, nk)), [])
 
 
 class _Cvode:

@@ -14,6 +14,7 @@ for a small or dense model, else sparse, else recompute. The trace says which ra
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Callable, Iterator, MutableMapping
 from dataclasses import dataclass, field
 
@@ -29,6 +30,28 @@ DENSE_FILL = 0.25
 #: working arrays of the dense backward passes, in (nx, nx) matrices per stored step (batched products)
 DENSE_WORK = 6
 MB = 1e6
+#: stage buffers no trace uses any more, kept for the next linearized run (see :func:`stage_buffer`)
+POOL_SIZE = 2
+_pool: list[np.ndarray] = []
+
+
+def stage_buffer(shape: tuple[int, ...]) -> np.ndarray:
+    """An uninitialized float array of ``shape``, from a buffer a finished trace no longer holds if one fits.
+
+    Writing a fresh 0.5 GB array first costs its page faults (about 1 s of system time here, five
+    simulations of HeatRod1000); a search takes one gradient after the other, so the buffer of a
+    trace that has been dropped is reused. The pool holds at most ``POOL_SIZE`` buffers.
+    """
+    size = int(np.prod(shape))
+    for i in range(len(_pool)):
+        # referenced only by the pool list and getrefcount's argument: no trace holds it
+        if _pool[i].size >= size and sys.getrefcount(_pool[i]) <= 2:
+            return _pool[i][:size].reshape(shape)
+    buf = np.empty(size)
+    _pool.append(buf)
+    if len(_pool) > POOL_SIZE:
+        _pool.pop(0)
+    return buf.reshape(shape)
 
 
 def stored_bytes(storage: str, jacobians: int, nunk: int, nk: int, nnz: int) -> int:

@@ -104,5 +104,7 @@ def test_choose_storage_rules():
     assert choose_storage("auto", 4 * steps, steps, 1000, 1002, 1001, pattern, 100) == "recompute"
     assert choose_storage("auto", 4 * steps, steps, 1000, 1002, 1001, None, 1000) == "recompute"
     assert choose_storage("auto", 4 * steps, steps, 2, 3, 3, None, 1000) == "dense"
+    # grid Jacobians of a dense 100-state model: its batched dense backward pass would need 1.7 GB
+    assert choose_storage("auto", 352, steps, 100, 102, 101, None, 1000, can_recompute=False) == "sparse"
     with pytest.raises(ValueError, match="gradient storage 'packed'"):
         choose_storage("packed", 4, 1, 2, 3, 3, None, 1000)

@@ -89,7 +89,7 @@ def choose_storage(requested: str, jacobians: int, steps: int, nx: int, nunk: in
         return "sparse"
     if need("dense") <= budget:
         return "dense"
-    return "recompute" if can_recompute else ("sparse" if pattern is not None else "dense")
+    return "recompute" if can_recompute else "sparse"   # sparse of a dense model: every entry, matrix-free
 
 
 def segment_steps(budget_mb: float | None, substeps: int, nunk: int, nk: int, nnz: int, inner: str) -> int:

@@ -345,6 +345,8 @@ class FmuSystem(VariableNames):
                 can_recompute=False)
             req.grid_storage = grid
             choice = choice or grid
+        if "sparse" in (req.storage, req.grid_storage) and req.pattern is None:
+            req.pattern = jacobian.SparsePattern.full(nx + ny, nx + nu, nx)
         return choice
 
     def _notes(self, res) -> list[str]:

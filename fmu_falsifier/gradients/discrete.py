@@ -41,7 +41,7 @@ def discrete_backward(trace: Trace, lam: np.ndarray, dw: np.ndarray, ks: int) ->
             a = ((b - 1) // st.segment) * st.segment
             seg = st.recompute(a, b)
             lam = (sparse_backward if seg.storage == "sparse" else dense_backward)(seg, lam, dw, 0, b - a, a)
-            b = a
+            seg, b = None, a   # dropped before the next replay: its buffer is reused (stage_buffer)
         return lam
     M, N = rk4_step_jacobians(st, nx, ks)
     for k in range(ks - 1, -1, -1):

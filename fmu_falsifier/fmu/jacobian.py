@@ -13,6 +13,11 @@ import ctypes
 
 import numpy as np
 
+try:  # scipy's own CSR kernel, without the operator's per-call checks (the hot loop of the sparse adjoint)
+    from scipy.sparse._sparsetools import csr_matvec
+except ImportError:  # pragma: no cover - another scipy layout: the public operator
+    csr_matvec = None
+
 FD_REL_STEP = 6e-6  # ~ cbrt(machine epsilon): the optimum for central differences
 
 
@@ -181,7 +186,11 @@ class SparsePattern:
             self._transposed = M
         M = self._transposed
         M.data[:] = values[self._gather]
-        return M @ c
+        if csr_matvec is None:
+            return M @ c
+        out = np.zeros(self.shape[1])
+        csr_matvec(self.shape[1], self.nx, M.indptr, M.indices, M.data, np.ascontiguousarray(c, float), out)
+        return out
 
 
 def directional_values(inst, buf, coloring: Coloring, pattern: SparsePattern) -> np.ndarray:

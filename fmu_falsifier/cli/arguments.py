@@ -97,6 +97,9 @@ def add_search_options(p: argparse.ArgumentParser, method: bool = True) -> None:
     p.add_argument("--stop-on-margin", type=positive_float, metavar="M",
                    help="stop the search after its first simulation when the worst-case margin over the "
                    "spec's input class (estimate and simulated vertex) is at least M")
+    p.add_argument("--gradient-memory", type=positive_float, metavar="MB",
+                   help="memory budget of one gradient's Jacobians (default 1000 MB): dense, sparse or "
+                   "recomputed storage, whichever fits (overrides [simulation] gradient_memory_mb)")
 
 
 # -- values --------------------------------------------------------------------------------------

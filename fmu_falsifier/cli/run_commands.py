@@ -45,6 +45,7 @@ def run_one(spec: Spec, requirement: str, args: argparse.Namespace, out: str | N
     run --json object, with the artifacts under ``out`` or the counterexample inline."""
     from ..verify import search_requirement
 
+    spec = with_gradient_memory(spec, getattr(args, "gradient_memory", None))
     progress, callback = progress_bar(spec.budget(max_simulations=args.max_sims).max_simulations,
                                       f"{spec.name}/{requirement}")
     with progress:
@@ -62,6 +63,15 @@ def run_one(spec: Spec, requirement: str, args: argparse.Namespace, out: str | N
         doc["counterexample"] = inline_counterexample(problem.times, problem.inputs.names,
                                                       verdict.result.best.candidate.w)
     return doc
+
+
+def with_gradient_memory(spec: Spec, memory_mb: float | None) -> Spec:
+    """``spec`` with ``--gradient-memory`` in its simulation options (issue 15), if given."""
+    if memory_mb is None:
+        return spec
+    import dataclasses
+
+    return dataclasses.replace(spec, simulation=dataclasses.replace(spec.simulation, gradient_memory_mb=memory_mb))
 
 
 def verdict_line(doc: dict[str, Any]) -> str:

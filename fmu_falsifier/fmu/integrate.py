@@ -1,4 +1,5 @@
-"""The harness-owned time stepping: model exchange (fixed-step RK4 or CVode) and co-simulation.
+"""The harness-owned time stepping of model exchange: fixed-step RK4 or CVode (:mod:`.cvode`); co-simulation
+stepping is :mod:`.cosim`.
 
 Inputs are held constant over each grid interval (``u(t) = w[:, k]`` on ``[t_k, t_{k+1})``),
 so the grid points are the only places inputs change. Optionally the Jacobians
@@ -35,11 +36,12 @@ import numpy as np
 
 from ..errors import FmuError
 from . import events, jacobian
+from .cvode import CvodeStepper
 from .events import Event, IndicatorWatch
 from .jacobian import SparsePattern
 from .jacobian_storage import GridJacobians, Stages, keep_below, stage_buffer
 
-__all__ = ["MeLoop", "RunRequest", "RunResult", "Stages", "run_cs"]
+__all__ = ["MeLoop", "RunRequest", "RunResult", "Stages"]
 
 EVENT_EPS = 1e-9
 
@@ -210,7 +212,7 @@ class MeLoop:
             res.stages = stages
         if req.grid_storage == "sparse":
             res.jac = GridJacobians(req.pattern)
-        cvode = _Cvode(self, x, times[0], req) if req.solver == "cvode" else None
+        cvode = CvodeStepper(self, x, times[0], req.times, req.rtol, req.atol) if req.solver == "cvode" else None
         watching = self.buf.nz > 0
         if watching and cvode is None and self._overrides("_rk4"):
             raise FmuError("this loop's RK4 hook assumes whole substeps (the sampled-data gradient), but the "
@@ -493,132 +495,3 @@ def new_stages(req: RunRequest, m: int, n: int, nunk: int, nk: int) -> Stages:
     if req.storage == "recompute":
         return Stages(m, h, None, [], storage="recompute", pattern=req.pattern)
     return Stages(m, h, stage_buffer((n - 1, m, 4, nunk, nk)), [])
-
-
-class _Cvode:
-    """fmpy's CVode (BDF, dense) driven interval by interval, re-initialized where inputs jump."""
-
-    def __init__(self, loop: MeLoop, x0: np.ndarray, t0: float, req: RunRequest) -> None:
-        from fmpy.sundials import CVodeSolver
-
-        self.loop = loop
-        inst, buf = loop.inst, loop.buf
-        f, c = inst.functions, inst.c
-        nominals = np.asarray(loop.sys.state_scale, dtype=float)
-        atol_over_rtol = req.atol / req.rtol
-
-        def set_time(t):
-            inst.time = t
-            inst.check("fmi2SetTime", f["fmi2SetTime"](c, ctypes.c_double(t)))
-
-        def get_x(px, nx):
-            np.ctypeslib.as_array(px, (nx,))[:] = self.x
-
-        def set_x(px, nx):
-            inst.check("fmi2SetContinuousStates", f["fmi2SetContinuousStates"](c, px, nx))
-
-        def get_dx(pdx, nx):
-            inst.check("fmi2GetDerivatives", f["fmi2GetDerivatives"](c, pdx, nx))
-
-        def get_z(pz, nz):
-            if nz:
-                inst.check("fmi2GetEventIndicators", f["fmi2GetEventIndicators"](c, pz, nz))
-
-        def get_nominals(pn, nx):
-            # CVode's absolute tolerance is nominal * rtol; scale so it equals atol for unit nominals
-            np.ctypeslib.as_array(pn, (nx,))[:] = np.maximum(self.nominals, 1e-300) * atol_over_rtol
-
-        class _NoInput:
-            def apply(self, t):
-                return None
-
-        self.x = x0.copy()
-        self.nominals = nominals
-        span = float(req.times[-1] - req.times[0])
-        self.solver = CVodeSolver(nx=buf.nx, nz=buf.nz, get_x=get_x, set_x=set_x, get_dx=get_dx, get_z=get_z,
-                                  get_nominals=get_nominals, set_time=set_time, input=_NoInput(),
-                                  startTime=t0, maxStep=span, relativeTolerance=req.rtol,
-                                  maxNumSteps=100000)
-
-    def reset(self, t: float, x: np.ndarray) -> None:
-        self.x = x.copy()
-        self.solver.reset(t)
-
-    def advance(self, t0: float, t1: float, x: np.ndarray) -> np.ndarray:
-        self.x = x.copy()
-        try:
-            _, _, tret = self.solver.step(t0, t1)
-        except RuntimeError as exc:
-            raise FmuError(f"CVode failed: {exc}", fmu=self.loop.sys.name, time=t0) from None
-        return self._states(t1)
-
-    def advance_to_root(self, t0: float, t1: float, x: np.ndarray) -> tuple[np.ndarray, float, list[int]]:
-        """Integrate toward ``t1``, stopping at a root of the event indicators (CVode's own).
-
-        Returns the states, the time reached and the indicators with a root there (empty: none).
-        """
-        self.x = x.copy()
-        try:
-            root, found, tret = self.solver.step(t0, t1)
-        except RuntimeError as exc:
-            raise FmuError(f"CVode failed: {exc}", fmu=self.loop.sys.name, time=t0) from None
-        t = float(tret) if root else t1
-        return self._states(t), t, [int(j) for j in np.flatnonzero(found)] if root else []
-
-    def _states(self, t: float) -> np.ndarray:
-        out = np.ctypeslib.as_array(self.solver.px, (self.loop.buf.nx,)).copy()
-        if not np.all(np.isfinite(out)):
-            raise FmuError("the state became NaN or infinite", fmu=self.loop.sys.name, time=t)
-        return out
-
-
-def run_cs(system, inst, buf, req: RunRequest, state_vr) -> RunResult:
-    """Co-simulation: one ``fmi2DoStep`` per grid interval, the written inputs (any type; discrete
-    ones too, at these communication points) set at each grid point where they change."""
-    times, w = req.times, req.w
-    n = len(times)
-    X = np.full((len(state_vr), n), np.nan)
-    Y = np.empty((buf.ny, n))
-    f, c = inst.functions, inst.c
-    svr = (ctypes.c_uint * max(len(state_vr), 1))(*state_vr)
-    sval = (ctypes.c_double * max(len(state_vr), 1))()
-    written = np.ones(buf.nu, bool) if req.written is None else np.asarray(req.written, bool)
-    plain = bool(written.all()) and buf.inputs.all_real
-    for k in range(n):
-        t = times[k]
-        inst.time = t
-        if buf.nu and written.any():
-            if plain:
-                buf.u_np[:] = w[:, k]
-                inst.check("fmi2SetReal", f["fmi2SetReal"](c, buf.input_vr, buf.nu, buf.u))
-            elif k == 0 or np.any(w[written, k] != w[written, k - 1]):
-                inst.set_values(buf.inputs, w[:, k], written)
-        if buf.ny:
-            if buf.outputs.all_real:
-                inst.check("fmi2GetReal", f["fmi2GetReal"](c, buf.output_vr, buf.ny, buf.y))
-            else:
-                inst.get_values(buf.outputs, buf.y_np)
-        Y[:, k] = buf.y_np
-        if len(state_vr):
-            inst.check("fmi2GetReal", f["fmi2GetReal"](c, svr, len(state_vr), sval))
-            X[:, k] = np.frombuffer(sval, dtype=float)[:len(state_vr)]
-        if k == n - 1:
-            break
-        status = f["fmi2DoStep"](c, ctypes.c_double(t), ctypes.c_double(times[k + 1] - t), 1)
-        if status == 2 and _cs_terminated(inst):   # fmi2Discard + fmi2Terminated: terminateSimulation
-            last = float(inst.fmu.getRealStatus(2))  # fmi2LastSuccessfulTime
-            res = RunResult(X[:, :k + 1], Y[:, :k + 1])
-            res.termination = events.termination_note(last, "fmi2DoStep", float(t))
-            return res
-        inst.check("fmi2DoStep", status)
-    if not np.all(np.isfinite(Y)):
-        raise FmuError("the outputs became NaN or infinite", fmu=system.name, time=float(times[-1]))
-    return RunResult(X, Y)
-
-
-def _cs_terminated(inst) -> bool:
-    """After an ``fmi2DoStep`` that returned ``fmi2Discard``: did the FMU end the simulation?"""
-    try:
-        return bool(inst.fmu.getBooleanStatus(3))   # fmi2Terminated
-    except Exception:  # noqa: BLE001 - an FMU without the status query: the Discard is an error
-        return False

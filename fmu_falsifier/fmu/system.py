@@ -23,8 +23,9 @@ from ..names import did_you_mean
 from ..trace import Trace
 from . import events, jacobian, jacobian_storage
 from .archive import open_archive
+from .cosim import run_cs
 from .instance import Buffers, Instance, TypedRefs
-from .integrate import MeLoop, RunRequest, run_cs
+from .integrate import MeLoop, RunRequest
 from .linearization import Linearization
 from .protocol import VariableNames
 from .variables import FMI_KIND, read_structure, read_variables, start_number

@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import FmuError
-from . import events, jacobian
+from . import event_probes, events, jacobian
 from .events import Event, IndicatorWatch
 
 EVENT_EPS = 1e-9
@@ -66,6 +66,7 @@ class RunResult:
     stages: object | None = None
     events: list[Event] = field(default_factory=list)
     termination: str | None = None  # why the run ended early (terminateSimulation), else None
+    jumps: list = field(default_factory=list)  # event_probes.EventJump per event (when linearizing)
 
 
 @dataclass
@@ -76,9 +77,12 @@ class Stages:
     h: np.ndarray                 # (n-1,) substep length of each grid interval
     jac: np.ndarray               # (n-1, m, 4, nx+ny, nx+nu)
     state_jumps: list[int]        # grid intervals where an event changed the continuous states
-    # (grid interval, event time) of state events that cut a substep: that substep's stage
-    # Jacobians are those of the uncut trial step, so the exact adjoint is not exact there
+    # (grid interval, event time) of state events that cut a substep; ``jac`` holds the uncut trial
+    # step there, so such intervals are differentiated from ``event_pieces`` instead: every RK4
+    # step actually taken (event_probes.StepPiece) and every event (event_probes.EventJump) in order
     state_events: list[tuple[int, float]] = field(default_factory=list)
+    event_pieces: dict[int, list] = field(default_factory=dict)
+    grid_jumps: dict[int, list] = field(default_factory=dict)  # events at grid point k (before it)
 
 
 class MeLoop:
@@ -165,6 +169,7 @@ class MeLoop:
         times, w = req.times, req.w
         n, nx = len(times), self.buf.nx
         ny = self.buf.ny
+        self.grid = times
         X = np.empty((nx, n))
         Y = np.empty((ny, n))
         res = RunResult(X, Y)
@@ -181,6 +186,8 @@ class MeLoop:
                            "FMU has event indicators whose crossings cut substeps; use another gradient "
                            "mode for it", fmu=self.sys.name)
         self.watch, self.termination, self.event_cause = None, None, None
+        self.probe = req.jac_stages or req.jac_at is not None  # costate jumps need each event probed
+        self.interval_steps: tuple[int, list] = (-1, [])
         jumps = np.ones(n, bool)
         jumps[1:] = np.any(w[:, 1:] != w[:, :-1], axis=0)
         kept = 0                       # grid points recorded
@@ -308,9 +315,17 @@ class MeLoop:
         """
         kind, crossed = self.event_cause or ("time", ())
         self.event_cause = None
+        pre = event_probes.before_event(self, t, x, crossed, self.sys.capabilities.fmu_state) if self.probe else None
         update = events.event_mode(self.inst, self.buf, self.sys.name, x,
                                    self.set_discrete_inputs if self.discrete_inputs else None)
         x_new, next_event = update.x, update.next_event
+        if pre is not None and not update.terminate:
+            at_grid = k < len(self.grid) and t == self.grid[k]
+            jump = event_probes.after_event(self, pre, x_new, update.states_changed, k, at_grid, kind)
+            res.jumps.append(jump)
+            if stages is not None:
+                where = stages.grid_jumps if at_grid else stages.event_pieces
+                where.setdefault(k, [] if at_grid else self.steps_of(k)).append(jump)
         if _due(next_event, t):
             # FMI 2.0 requires nextEventTime > time after the event iteration; an FMU that reports
             # the current time again would loop forever, so a non-future event time is ignored
@@ -369,7 +384,8 @@ class MeLoop:
             s = min(max(bisect.bisect_right(bounds, t) - 1, 0), m - 1)
             e = min(bounds[s + 1], t1)
             J = stages.jac[k, s] if stages is not None and t == bounds[s] and e == bounds[s + 1] else None
-            x_new = self._rk4_step(t, e - t, x, u, J, method)
+            J, K = event_probes.step_buffers(stages, J, self.buf.nx)
+            x_new = self._rk4_step(t, e - t, x, u, J, method, K)
             if not math.isfinite(x_new.sum()):
                 raise FmuError("the state became NaN or infinite", fmu=self.sys.name, time=e)
             self._set_state(e, x_new)
@@ -377,6 +393,8 @@ class MeLoop:
             crossed = self.watch.crossed(z)
             if not crossed:
                 self.watch.accept(z)
+                if stages is not None:
+                    self.steps_of(k).append(event_probes.StepPiece(t, e - t, J, K, False))
                 t, x = e, x_new
                 continue
             tried: dict[float, np.ndarray] = {e: x_new}
@@ -393,8 +411,18 @@ class MeLoop:
             crossed = self.watch.crossed(events.read_indicators(self.inst, self.buf)) or crossed
             if stages is not None:
                 stages.state_events.append((k, float(te)))
+                Jc, Kc = event_probes.step_buffers(stages, None, self.buf.nx)
+                self._rk4_step(t, te - t, x, u, Jc, method, Kc)  # the cut step's own stage Jacobians
+                self.steps_of(k).append(event_probes.StepPiece(t, te - t, Jc, Kc, True))
+                self._set_state(te, x_e)
             return x_e, te, crossed
         return x, t1, []
+
+    def steps_of(self, k: int) -> list:
+        """The RK4 steps taken so far in grid interval ``k`` (for ``stages.event_pieces``)."""
+        if self.interval_steps[0] != k:
+            self.interval_steps = (k, [])
+        return self.interval_steps[1]
 
     def _completed_step(self, t: float, x: np.ndarray) -> tuple[bool, bool]:
         """``fmi2CompletedIntegratorStep`` at ``(t, x)``: (enter event mode, terminate)."""
@@ -419,8 +447,10 @@ class MeLoop:
             raise FmuError("the state became NaN or infinite", fmu=self.sys.name, time=t1)
         return x
 
-    def _rk4_step(self, ts: float, h: float, x: np.ndarray, u: np.ndarray, J, method: str) -> np.ndarray:
-        """One classical RK4 step of length ``h`` from ``(ts, x)``; stage Jacobians into ``J``."""
+    def _rk4_step(self, ts: float, h: float, x: np.ndarray, u: np.ndarray, J, method: str,
+                  K: np.ndarray | None = None) -> np.ndarray:
+        """One classical RK4 step of length ``h`` from ``(ts, x)``; stage Jacobians into ``J``,
+        stage derivatives into ``K`` (what the event-time term of the exact adjoint needs)."""
         rhs = self.rhs
         if J is None:
             k1 = rhs(ts, x)
@@ -440,6 +470,8 @@ class MeLoop:
             x4 = x + h * k3
             k4 = rhs(ts + h, x4)
             J[3] = here(ts + h, x4, u, method)
+            if K is not None:
+                K[:] = (k1, k2, k3, k4)
         return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 

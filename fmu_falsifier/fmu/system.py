@@ -254,7 +254,8 @@ class FmuSystem(VariableNames):
         kept = res.states.shape[1]
         info = {"start": start, "solver": solver, "rtol": rtol, "atol": atol, "substeps": substeps,
                 "events": res.events, "jacobians": res.jac, "jacobian_method": method,
-                "interface": self.interface, "notes": self._notes(res)}
+                "interface": self.interface, "notes": self._notes(res),
+                "jumps": res.jumps}  # event_probes.EventJump per event when linearizing
         return Trace(times=times[:kept], states=res.states, outputs=res.outputs, inputs=w[:, :kept],
                      state_names=self.state_names, output_names=self.output_names,
                      input_names=self.input_names, stages=res.stages, info=info,
@@ -269,7 +270,10 @@ class FmuSystem(VariableNames):
         cut = getattr(res.stages, "state_events", None)
         if cut:
             notes.append(f"{len(cut)} state event(s) inside RK4 substeps (first at t={cut[0][1]:.9g}): "
-                         "the recorded stage Jacobians do not include the event (no costate jumps yet)")
+                         "differentiated through the cut steps and the events (costate jumps)")
+        if any(not j.probed for j in res.jumps):
+            notes.append("the FMU cannot save its state: the reset Jacobians at events were not probed "
+                         "(taken as identity), so gradients across state resets are approximate")
         return notes
 
     def _cs_state_vr(self) -> tuple[int, ...]:

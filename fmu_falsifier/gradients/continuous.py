@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..trace import Trace
+from .events import continuous_jump, jumps_by_interval
 
 
 def continuous_backward(trace: Trace, J: np.ndarray, lam: np.ndarray, dw: np.ndarray,
@@ -30,10 +31,13 @@ def continuous_backward(trace: Trace, J: np.ndarray, lam: np.ndarray, dw: np.nda
     K4 = At0 @ (I + h * K3)
     R = I + (h / 6.0) * (K1 + 2 * K2 + 2 * K3 + K4)          # λ_k = R_k λ_{k+1}
     G = 0.5 * h * (B1.transpose(0, 2, 1) + B0.transpose(0, 2, 1) @ R)  # ∫ Bᵀλ over the interval
+    jumps = jumps_by_interval(trace.info)
     for k in range(ks - 1, -1, -1):
+        if k in jumps:                    # events in interval k (or at grid point k+1): events.py
+            lam = continuous_jump(jumps[k], lam, dw, k)
         dw[:, k] += G[k] @ lam
         lam = R[k] @ lam
-    return lam
+    return continuous_jump(jumps.get(-1, []), lam, dw, -1)
 
 
 def interpolated_jacobians(t: np.ndarray, jac: dict[int, np.ndarray], ks: int) -> np.ndarray:

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from ..trace import Trace
+from .events import event_steps, grid_jump
 
 
 def discrete_backward(trace: Trace, lam: np.ndarray, dw: np.ndarray, ks: int) -> np.ndarray:
@@ -23,10 +24,12 @@ def discrete_backward(trace: Trace, lam: np.ndarray, dw: np.ndarray, ks: int) ->
                          "and record_stages=True")
     nx = lam.shape[0]
     M, N = rk4_step_jacobians(st, nx, ks)
+    event_steps(st, M, N, ks)             # intervals with located events: their own chain (events.py)
     for k in range(ks - 1, -1, -1):
+        lam = grid_jump(st, lam, dw, k + 1)   # events at grid point k+1, before it is recorded
         dw[:, k] += N[k].T @ lam
         lam = M[k].T @ lam
-    return lam
+    return grid_jump(st, lam, dw, 0)
 
 
 def rk4_step_jacobians(st: Any, nx: int, ks: int) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,225 @@
+"""Probing one located event for the costate jump: what the FMU gives through FMI calls only.
+
+At an event instant ``t_e`` with states ``x⁻`` (the instance in continuous-time mode, inputs
+set, the crossing already located) the adjoint's jump (:mod:`fmu_falsifier.gradients.events`)
+needs
+
+* ``∂g/∂x``, ``∂g/∂u``, ``∂g/∂t`` of the crossed indicator: central differences of
+  ``fmi2GetEventIndicators`` after ``fmi2SetContinuousStates`` / ``fmi2SetReal`` /
+  ``fmi2SetTime`` (FMI 2.0 has no directional derivatives of indicators);
+* the vector fields ``f⁻ = f(x⁻)`` and ``f⁺ = f(x⁺)`` before and after the event iteration;
+* the reset Jacobians ``∂h/∂x⁻``, ``∂h/∂u`` of ``x⁺ = h(x⁻, u)``, only where the event changed
+  the continuous states: the FMU state is saved (``fmi2GetFMUstate``), each probe restores
+  it, perturbs ``x⁻`` (or ``u``), runs the event iteration and reads ``x⁺``.
+
+A reset only fires on the crossed side of the surface g = 0, so a plain central difference
+across it would mix "bounced" with "not bounced". The probes therefore move *along* the
+surface: directions ``P e_i`` with ``P = I − f⁻ g_x/(g_x f⁻)`` (g unchanged to first order),
+central differences; and the one remaining direction ``f⁻`` one-sidedly, *further* past the
+surface (second-order forward difference). Together: ``H_x = H_x P + (H_x f⁻) g_x/(g_x f⁻)``.
+An input probe moves ``u`` with the compensating ``x`` shift that keeps g fixed.
+
+Cost per event: 2 evaluations of the indicators per state, input and time (cheap calls), and,
+where the states jump, 2·nx + 2 + 2·nu event iterations.
+"""
+
+from __future__ import annotations
+
+import ctypes
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import events
+
+PROBE_STEP = 1e-6     # relative perturbation of states, inputs and time for every probe
+GRAZING = 1e-12       # |g_x f⁻| below this: the crossing is tangential, the jump is not defined
+
+
+@dataclass
+class EventJump:
+    """What one event contributes to the costate: probed at (``time``, ``x_minus``, ``u``).
+
+    ``indicator`` is the crossed indicator (``None`` for time and step events, whose time does
+    not depend on the states); ``g_x``/``g_u``/``g_t`` its derivatives (``None`` then too).
+    ``H_x``/``H_u`` the reset Jacobians (identity and zero when the states did not jump);
+    ``probed`` says whether they were measured (``False`` without FMU state: taken as identity).
+    ``interval`` is the grid interval the event lies in; ``at_grid`` whether it is at its start.
+    """
+
+    time: float
+    kind: str
+    interval: int
+    at_grid: bool
+    x_minus: np.ndarray
+    x_plus: np.ndarray
+    u: np.ndarray
+    f_minus: np.ndarray
+    f_plus: np.ndarray
+    indicator: int | None
+    g_x: np.ndarray | None
+    g_u: np.ndarray | None
+    g_t: float | None
+    H_x: np.ndarray
+    H_u: np.ndarray
+    probed: bool
+
+
+@dataclass
+class StepPiece:
+    """One RK4 step actually taken inside a grid interval with events: start, length, the four
+    stage Jacobians ``J[4, nx+ny, nx+nu]`` and stage derivatives ``K[4, nx]``; ``to_event``: it
+    ends at a located event (its length then depends on the states through the event time)."""
+
+    start: float
+    length: float
+    J: np.ndarray
+    K: np.ndarray
+    to_event: bool
+
+
+def step_buffers(stages, J: np.ndarray | None, nx: int) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Arrays for one recorded RK4 step: ``J`` (a fresh one for a cut or partial step) and ``K``."""
+    if stages is None:
+        return None, None
+    if J is None:
+        J = np.empty(stages.jac.shape[2:])
+    return J, np.empty((4, nx))
+
+
+@dataclass
+class PreEvent:
+    """What :func:`before_event` measured, and the FMU state it saved (``None``: not available)."""
+
+    time: float
+    x_minus: np.ndarray
+    u: np.ndarray
+    f_minus: np.ndarray
+    indicator: int | None
+    ref_sign: float
+    g_x: np.ndarray | None
+    g_u: np.ndarray | None
+    g_t: float | None
+    saved: object | None
+
+
+def _indicators_at(loop, t: float, x: np.ndarray) -> np.ndarray:
+    loop.rhs(t, x)                      # sets time and states (the derivatives are not needed)
+    return events.read_indicators(loop.inst, loop.buf)
+
+
+def before_event(loop, t: float, x: np.ndarray, crossed: tuple[int, ...], can_save: bool) -> PreEvent:
+    """Save the FMU state and measure f⁻ and the crossed indicator's derivatives at (t, x⁻)."""
+    inst, buf = loop.inst, loop.buf
+    saved = inst.fmu.getFMUstate() if can_save else None
+    u = np.array(loop.inputs_now if loop.inputs_now is not None else np.zeros(buf.nu), dtype=float)
+    f_minus = loop.rhs(t, x)
+    j = int(crossed[0]) if crossed else None
+    gx = gu = gt = None
+    ref = 0.0
+    if j is not None:
+        ref = float(np.sign(loop.watch.ref[j])) if loop.watch is not None else 0.0
+        gx = np.empty(buf.nx)
+        for i in range(buf.nx):
+            e = PROBE_STEP * max(1.0, abs(x[i]))
+            xp, xm = x.copy(), x.copy()
+            xp[i] += e
+            xm[i] -= e
+            gx[i] = (_indicators_at(loop, t, xp)[j] - _indicators_at(loop, t, xm)[j]) / (xp[i] - xm[i])
+        gu = np.empty(buf.nu)
+        for i in range(buf.nu):
+            e = PROBE_STEP * max(1.0, abs(u[i]))
+            vals = []
+            for s in (1.0, -1.0):
+                uu = u.copy()
+                uu[i] += s * e
+                loop.set_inputs(uu)
+                vals.append(_indicators_at(loop, t, x)[j])
+            gu[i] = (vals[0] - vals[1]) / (2 * e)
+        loop.set_inputs(u)
+        e = PROBE_STEP * max(1.0, abs(t))
+        gt = float((_indicators_at(loop, t + e, x)[j] - _indicators_at(loop, t - e, x)[j]) / (2 * e))
+    if saved is not None:
+        inst.fmu.setFMUstate(saved)
+    else:
+        loop.set_inputs(u)
+    _set(loop, t, x)
+    return PreEvent(t, x.copy(), u, f_minus, j, ref, gx, gu, gt, saved)
+
+
+def after_event(loop, pre: PreEvent, x_plus: np.ndarray, states_changed: bool, interval: int,
+                at_grid: bool, kind: str) -> EventJump:
+    """Probe the reset (if the states jumped and the FMU state was saved), then measure f⁺.
+
+    The instance is left as the real event iteration left it (continuous-time mode at x⁺).
+    """
+    inst, nx, nu = loop.inst, loop.buf.nx, loop.buf.nu
+    H_x, H_u = np.eye(nx), np.zeros((nx, nu))
+    probed = not states_changed
+    if states_changed and pre.saved is not None:
+        after = inst.fmu.getFMUstate()
+        try:
+            H_x, H_u = _reset_jacobians(loop, pre)
+            probed = True
+        finally:
+            inst.fmu.setFMUstate(after)
+            inst.fmu.freeFMUstate(after)
+            loop.set_inputs(pre.u)
+    if pre.saved is not None:
+        inst.fmu.freeFMUstate(pre.saved)
+    f_plus = loop.rhs(pre.time, x_plus)
+    _set(loop, pre.time, x_plus)
+    return EventJump(pre.time, kind, interval, at_grid, pre.x_minus, np.array(x_plus, dtype=float), pre.u,
+                     pre.f_minus, f_plus, pre.indicator, pre.g_x, pre.g_u, pre.g_t, H_x, H_u, probed)
+
+
+def _reset_jacobians(loop, pre: PreEvent) -> tuple[np.ndarray, np.ndarray]:
+    """∂h/∂x⁻ and ∂h/∂u by probes that stay on the crossed side of the surface (module docstring)."""
+    x, u, f = pre.x_minus, pre.u, pre.f_minus
+    nx, nu = len(x), len(u)
+
+    def reset(xp: np.ndarray, up: np.ndarray) -> np.ndarray:
+        loop.inst.fmu.setFMUstate(pre.saved)
+        loop.set_inputs(up)
+        _set(loop, pre.time, xp)
+        hook = loop.set_discrete_inputs if loop.discrete_inputs else None
+        return events.event_mode(loop.inst, loop.buf, loop.sys.name, xp, hook).x
+
+    scale = np.maximum(1.0, np.abs(x))
+    gf = float(pre.g_x @ f) if pre.g_x is not None else 0.0
+    if pre.g_x is None or abs(gf) < GRAZING:  # time/step event, or grazing: plain central differences
+        P, normal = np.eye(nx), None
+    else:
+        P, normal = np.eye(nx) - np.outer(f, pre.g_x) / gf, pre.g_x / gf
+    HP = np.empty((nx, nx))
+    for i in range(nx):
+        e = PROBE_STEP * scale[i]
+        d = P[:, i] * e
+        HP[:, i] = (reset(x + d, u) - reset(x - d, u)) / (2 * e)
+    H_x = HP
+    if normal is not None:
+        # along f⁻, only further past the surface: sign so that g moves away from its old side
+        sigma = 1.0 if -pre.ref_sign * gf >= 0 else -1.0
+        s = PROBE_STEP * float(np.max(scale)) / max(float(np.linalg.norm(f)), 1e-300)
+        h0, h1, h2 = reset(x, u), reset(x + sigma * s * f, u), reset(x + 2 * sigma * s * f, u)
+        Hf = sigma * (-3 * h0 + 4 * h1 - h2) / (2 * s)
+        # HP is H_x P; H_x = H_x P + (H_x f⁻) g_x/(g_x f⁻)
+        H_x = HP + np.outer(Hf, normal)
+    H_u = np.zeros((nx, nu))
+    for i in range(nu):
+        e = PROBE_STEP * max(1.0, abs(u[i]))
+        du = np.zeros(nu)
+        du[i] = e
+        a = -f * (float(pre.g_u[i]) * e / gf) if normal is not None else np.zeros(nx)
+        H_u[:, i] = ((reset(x + a, u + du) - reset(x - a, u - du)) / (2 * e)) - H_x @ (a / e)
+    return H_x, H_u
+
+
+def _set(loop, t: float, x: np.ndarray) -> None:
+    """Put the instance back at (t, x) after probing (time and continuous states)."""
+    inst, buf = loop.inst, loop.buf
+    inst.time = t
+    inst.call("fmi2SetTime", ctypes.c_double(t))
+    if buf.nx:
+        buf.x_np[:] = x
+        inst.call("fmi2SetContinuousStates", buf.x, buf.nx)

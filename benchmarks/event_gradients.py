@@ -1,0 +1,90 @@
+"""Does the event-aware gradient matter? Gradient descent on ``specs/bouncing_ball.toml`` with and
+without the costate jumps at the bounces (issue 14, item 4).
+
+Run: ``python benchmarks/event_gradients.py [--runs 20] [--budget 100] [--no-jumps] [--spec PATH]``.
+Each run starts the descent (``gd``, exact discrete mode, signed-robustness cost) from a random
+candidate drawn with its own seed (a constant force and a start height in their boxes), and
+counts simulations until a confirmed falsification or the budget. Prints one row per setting
+(both by default; ``--no-jumps`` only the one without jumps, ``--jumps-only`` only the other):
+falsified runs, median and mean simulations over the falsified runs, and the median best
+robustness reached.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from _common import ROOT, fmu
+
+from fmu_falsifier.budget import Budget
+from fmu_falsifier.gradients.events import without_jumps
+from fmu_falsifier.problem import Candidate
+from fmu_falsifier.search.base import SearchContext, Strategy, falsify
+from fmu_falsifier.search.gradient import GradientDescent
+from fmu_falsifier.spec import load_spec
+
+
+@dataclass(frozen=True)
+class RandomStartDescent(Strategy):
+    """Gradient descent from one random constant-input candidate (drawn from the run's seed)."""
+
+    gd: GradientDescent
+    name: str = "random-start gd"
+
+    def run(self, ctx: SearchContext) -> None:
+        p = ctx.problem
+        rng = ctx.rng
+        lo, hi = p.inputs.lower, p.inputs.upper
+        w = np.repeat(rng.uniform(lo, hi)[:, None], len(p.times), axis=1)
+        x0 = rng.uniform(p.initial.lower, p.initial.upper)
+        start = ctx.evaluate(Candidate(x0, w, origin=self.name), linearize=self.gd.linearize)
+        self.gd.descend(ctx, start)
+
+
+def campaign(spec_path: Path, runs: int, budget: int, jumps: bool) -> dict:
+    spec = load_spec(spec_path)
+    problem = spec.problem()
+    search = RandomStartDescent(GradientDescent(mode="discrete", cost="robustness"))
+    sims, best, hits = [], [], 0
+    for seed in range(runs):
+        with contextlib.nullcontext() if jumps else without_jumps():
+            res = falsify(problem, search=search, budget=Budget(max_simulations=budget), seed=seed)
+        best.append(float(res.robustness))
+        if res.falsified:
+            hits += 1
+            sims.append(int(res.simulations))
+    return {"jumps": jumps, "runs": runs, "falsified": hits, "sims": sims,
+            "median_sims": float(np.median(sims)) if sims else float("nan"),
+            "mean_sims": float(np.mean(sims)) if sims else float("nan"),
+            "median_best": float(np.median(best))}
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--spec", type=Path, default=ROOT / "specs" / "bouncing_ball.toml")
+    ap.add_argument("--runs", type=int, default=20)
+    ap.add_argument("--budget", type=int, default=150, help="simulations per run")
+    group = ap.add_mutually_exclusive_group()
+    group.add_argument("--no-jumps", action="store_true", help="only the descent without the costate jumps")
+    group.add_argument("--jumps-only", action="store_true", help="only the descent with the jumps")
+    args = ap.parse_args(argv)
+    fmu("BouncingBall")
+    settings = [False] if args.no_jumps else [True] if args.jumps_only else [True, False]
+    print(f"{args.spec.name}: gd (discrete, robustness cost) from {args.runs} random starts, "
+          f"{args.budget} simulations each")
+    print(f"{'costate at events':28s} {'falsified':>9s} {'median sims':>12s} {'mean sims':>10s} "
+          f"{'median best ρ':>14s}")
+    for jumps in settings:
+        r = campaign(args.spec, args.runs, args.budget, jumps)
+        label = "jumps (saltation)" if jumps else "carried unchanged"
+        print(f"{label:28s} {r['falsified']:>4d}/{r['runs']:<4d} {r['median_sims']:12.1f} "
+              f"{r['mean_sims']:10.1f} {r['median_best']:14.4f}")
+        print(f"{'':28s} simulations of the falsified runs: {sorted(r['sims'])}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,83 @@
+"""Gradients across events (issue 14): the adjoint with costate jumps against central differences
+of the real simulation, on every event FMU with inputs, w.r.t. the input samples and a start value."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from fmu_falsifier.fmu import FmuSystem
+from fmu_falsifier.gradients.check import check_gradient
+from fmu_falsifier.gradients.events import saltation, without_jumps
+from fmu_falsifier.problem import Candidate, Problem, Requirement
+from fmu_falsifier.signals import InitialSpace, InputRange, InputSpace
+
+# FMU: (requirement, (input, lo, hi, mid, amplitude), (searched start value, lo, hi, nominal), horizon)
+CASES = {
+    "BouncingBall": ("always[2.5,3] (h <= 0.5)", ("F", -5, 5, 0.0, 2.0), ("h", 0.5, 1.5, 1.0), 3.0),
+    "Thermostat": ("always[8,10] (T <= 20.5)", ("T_amb", 5, 15, 10.0, 3.0), ("T", 17.0, 18.5, 18.0), 10.0),
+    "Quantizer": ("always[8,10] (y <= 0.5)", ("u", -2, 2, 0.0, 1.5), ("y", -0.5, 0.5, 0.0), 10.0),
+    "StepEvents": ("always[8,10] (x <= 0.5)", ("u", -0.5, 0.5, 0.0, 0.3), ("x", -0.5, 0.5, 0.0), 10.0),
+    # overflows and terminates at t ≈ 4.13: the requirement looks only before that
+    "Terminator": ("always[0,3] (L <= 1.5)", ("q_in", 0, 2, 1.0, 0.2), ("L", 0.0, 0.5, 0.1), 20.0),
+}
+
+
+def problem_and_candidate(fmu_path, name: str) -> tuple[Problem, Candidate]:
+    req, (u, lo, hi, mid, amp), (x, xl, xh, xn), horizon = CASES[name]
+    t = np.round(np.arange(int(round(horizon / 0.01)) + 1) * 0.01, 10)
+    problem = Problem(FmuSystem(fmu_path(name)), Requirement.parse(req),
+                      InputSpace((InputRange(u, lo, hi, mid),), t),
+                      initial=InitialSpace((InputRange(x, xl, xh, xn),)))
+    return problem, Candidate(problem.initial.nominal(), mid + amp * np.sin(0.9 * t[None, :] + 1.0))
+
+
+@pytest.mark.parametrize("mode,floor", [("discrete", 0.999), ("continuous", 0.95)])
+@pytest.mark.parametrize("name", list(CASES))
+def test_gradient_across_events(fmu_path, name, mode, floor):
+    problem, cand = problem_and_candidate(fmu_path, name)
+    tr = problem.simulate(cand, linearize="stages")
+    assert tr.events, f"{name}: the candidate must cross events for this test to mean anything"
+    r = check_gradient(problem, cand, mode=mode, cost="distance", samples=12)
+    assert r.cosine >= floor, (name, mode, r.cosine, r.max_relative_error)
+    if mode == "discrete":  # exact: every component agrees, the searched start value (last) included
+        a, f = r.adjoint[-1], r.finite_differences[-1]
+        assert abs(a - f) <= 1e-4 * max(abs(f), 1e-6), (name, a, f)
+        assert r.max_relative_error < 1e-3, (name, r.max_relative_error)
+
+
+@pytest.mark.parametrize("name", ["BouncingBall", "Thermostat"])
+def test_without_jumps_the_gradient_points_the_wrong_way(fmu_path, name):
+    """Where events reset the states or switch the vector field, carrying the costate through them
+    unchanged gives a wrong gradient: this is what the jumps repair."""
+    problem, cand = problem_and_candidate(fmu_path, name)
+    with without_jumps():
+        r = check_gradient(problem, cand, mode="discrete", cost="distance", samples=20)
+    assert r.cosine < 0.5, r.cosine
+
+
+def test_bounce_saltation_matches_the_impact_law(fmu_path):
+    """The probed jump at the first bounce equals the textbook saltation matrix of an impact with
+    restitution e (here known from the model's documentation, not read by the harness)."""
+    problem, cand = problem_and_candidate(fmu_path, "BouncingBall")
+    tr = problem.simulate(cand, linearize="stages")
+    jump = next(j for j in tr.info["jumps"] if j.kind == "state")
+    assert jump.probed and jump.indicator == 0
+    e, v = 0.7, jump.x_minus[1]
+    a = jump.f_minus[1]                              # F/m - g at the impact
+    np.testing.assert_allclose(jump.H_x[1], [0.0, -e], atol=1e-6)
+    S, Su = saltation(jump)
+    np.testing.assert_allclose(S, [[-e, 0.0], [a * (1 + e) / v, -e]], rtol=1e-5, atol=1e-6)
+    assert Su.shape == (2, 1)
+
+
+def test_without_fmu_state_the_resets_are_not_probed_and_said_once(fmu_path):
+    problem, cand = problem_and_candidate(fmu_path, "BouncingBall")
+    system = problem.system
+    system.capabilities = dataclasses.replace(system.capabilities, fmu_state=False)
+    tr = problem.simulate(cand, linearize="stages")
+    notes = [n for n in tr.info["notes"] if "cannot save its state" in n]
+    assert len(notes) == 1
+    assert not any(j.probed for j in tr.info["jumps"] if j.kind == "state")

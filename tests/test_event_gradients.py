@@ -42,10 +42,12 @@ def test_gradient_across_events(fmu_path, name, mode, floor):
     assert tr.events, f"{name}: the candidate must cross events for this test to mean anything"
     r = check_gradient(problem, cand, mode=mode, cost="distance", samples=12)
     assert r.cosine >= floor, (name, mode, r.cosine, r.max_relative_error)
-    if mode == "discrete":  # exact: every component agrees, the searched start value (last) included
-        a, f = r.adjoint[-1], r.finite_differences[-1]
+    a, f = r.adjoint[-1], r.finite_differences[-1]      # the searched start value (last)
+    if mode == "discrete":  # exact: every component agrees
         assert abs(a - f) <= 1e-4 * max(abs(f), 1e-6), (name, a, f)
         assert r.max_relative_error < 1e-3, (name, r.max_relative_error)
+    else:
+        assert abs(a - f) <= 0.05 * np.max(np.abs(r.finite_differences)), (name, a, f)
 
 
 @pytest.mark.parametrize("name", ["BouncingBall", "Thermostat"])

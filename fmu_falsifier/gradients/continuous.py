@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..trace import Trace
-from .events import continuous_jump, jumps_by_interval
+from .events import continuous_interval, continuous_jump, jumps_by_interval
 
 
 def continuous_backward(trace: Trace, J: np.ndarray, lam: np.ndarray, dw: np.ndarray,
@@ -34,7 +34,8 @@ def continuous_backward(trace: Trace, J: np.ndarray, lam: np.ndarray, dw: np.nda
     jumps = jumps_by_interval(trace.info)
     for k in range(ks - 1, -1, -1):
         if k in jumps:                    # events in interval k (or at grid point k+1): events.py
-            lam = continuous_jump(jumps[k], lam, dw, k)
+            lam = continuous_interval(J[k], J[k + 1], trace.times[k], trace.times[k + 1], jumps[k], lam, dw, k, nx)
+            continue
         dw[:, k] += G[k] @ lam
         lam = R[k] @ lam
     return continuous_jump(jumps.get(-1, []), lam, dw, -1)

@@ -21,9 +21,8 @@ same δt_e. This is the exact derivative of the harness's own simulation (its ev
 located to ``events.ROOT_RTOL``), up to the explicit time dependence of f inside the steps
 next to an event (FMI gives no ∂f/∂t) and the finite-difference error of the probes.
 
-``mode="continuous"`` (:func:`continuous_jump`): the same S applied to the interpolated costate
-at the end of the grid interval that holds the event (an O(grid step) approximation, as the
-rest of that mode).
+``mode="continuous"`` (:func:`continuous_interval`): the same S applied to the interpolated
+costate at the event time, the interval that holds it integrated in pieces between its events.
 
 :func:`without_jumps` turns the jumps off (the costate carried through events unchanged, as
 before they existed), for comparisons only.
@@ -144,6 +143,40 @@ def jumps_by_interval(info: Any) -> dict[int, list]:
         for jump in (info.get("jumps") or ()):
             out.setdefault(int(jump.interval) - (1 if jump.at_grid else 0), []).append(jump)
     return out
+
+
+def continuous_interval(J0: np.ndarray, J1: np.ndarray, t0: float, t1: float, jumps: list, lam: np.ndarray,
+                        dw: np.ndarray, k: int, nx: int) -> np.ndarray:
+    """λ_k from λ_{k+1} over grid interval ``k`` with its events: λ̇ = −A(t)ᵀλ (A linear between the
+    grid Jacobians ``J0``, ``J1``) by one RK4 step on each piece between events, the jumps at the
+    event times, and the trapezoid ∫Bᵀλ over each piece into ``dw[:, k]``."""
+    lam = continuous_jump([j for j in jumps if j.at_grid], lam, dw, k)   # events at t_{k+1}
+
+    def AB(t: float) -> tuple[np.ndarray, np.ndarray]:
+        a = (t - t0) / (t1 - t0)
+        Jt = (1 - a) * J0 + a * J1
+        return Jt[:nx, :nx].T, Jt[:nx, nx:].T
+
+    b = t1
+    I = np.eye(nx)
+    inside = [j for j in jumps if not j.at_grid]
+    for a, jump in [(j.time, j) for j in reversed(inside)] + [(t0, None)]:
+        hs = b - a
+        if hs > 0:
+            Ab, Bb = AB(b)
+            Am, _ = AB(0.5 * (a + b))
+            Aa, Ba = AB(a)
+            K1 = Ab
+            K2 = Am @ (I + 0.5 * hs * K1)
+            K3 = Am @ (I + 0.5 * hs * K2)
+            K4 = Aa @ (I + hs * K3)
+            lam_a = (I + (hs / 6.0) * (K1 + 2 * K2 + 2 * K3 + K4)) @ lam
+            dw[:, k] += 0.5 * hs * (Bb @ lam + Ba @ lam_a)
+            lam = lam_a
+        if jump is not None:
+            lam = continuous_jump([jump], lam, dw, k)
+        b = a
+    return lam
 
 
 def continuous_jump(jumps: list, lam: np.ndarray, dw: np.ndarray, k: int) -> np.ndarray:

@@ -1,13 +1,14 @@
 """Does the event-aware gradient matter? Gradient descent on ``specs/bouncing_ball.toml`` with and
 without the costate jumps at the bounces (issue 14, item 4).
 
-Run: ``python benchmarks/event_gradients.py [--runs 20] [--budget 100] [--no-jumps] [--spec PATH]``.
+Run: ``python benchmarks/event_gradients.py [--runs 20] [--budget 150] [--no-jumps | --jumps-only] [--spec PATH]``.
 Each run starts the descent (``gd``, exact discrete mode, signed-robustness cost) from a random
 candidate drawn with its own seed (a constant force and a start height in their boxes), and
 counts simulations until a confirmed falsification or the budget. Prints one row per setting
 (both by default; ``--no-jumps`` only the one without jumps, ``--jumps-only`` only the other):
-falsified runs, median and mean simulations over the falsified runs, and the median best
-robustness reached.
+falsified runs, median and mean simulations over the falsified runs, the median simulations
+of every run (a run that does not falsify ends when the descent stalls, or at the budget), and
+the median best robustness reached.
 """
 
 from __future__ import annotations
@@ -49,18 +50,19 @@ def campaign(spec_path: Path, runs: int, budget: int, jumps: bool) -> dict:
     spec = load_spec(spec_path)
     problem = spec.problem()
     search = RandomStartDescent(GradientDescent(mode="discrete", cost="robustness"))
-    sims, best, hits = [], [], 0
+    sims, used, best, hits = [], [], [], 0
     for seed in range(runs):
         with contextlib.nullcontext() if jumps else without_jumps():
             res = falsify(problem, search=search, budget=Budget(max_simulations=budget), seed=seed)
         best.append(float(res.robustness))
+        used.append(int(res.simulations))
         if res.falsified:
             hits += 1
             sims.append(int(res.simulations))
     return {"jumps": jumps, "runs": runs, "falsified": hits, "sims": sims,
             "median_sims": float(np.median(sims)) if sims else float("nan"),
             "mean_sims": float(np.mean(sims)) if sims else float("nan"),
-            "median_best": float(np.median(best))}
+            "median_used": float(np.median(used)), "median_best": float(np.median(best))}
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -77,12 +79,12 @@ def main(argv: list[str] | None = None) -> None:
     print(f"{args.spec.name}: gd (discrete, robustness cost) from {args.runs} random starts, "
           f"{args.budget} simulations each")
     print(f"{'costate at events':28s} {'falsified':>9s} {'median sims':>12s} {'mean sims':>10s} "
-          f"{'median best ρ':>14s}")
+          f"{'median sims, all runs':>22s} {'median best ρ':>14s}")
     for jumps in settings:
         r = campaign(args.spec, args.runs, args.budget, jumps)
         label = "jumps (saltation)" if jumps else "carried unchanged"
         print(f"{label:28s} {r['falsified']:>4d}/{r['runs']:<4d} {r['median_sims']:12.1f} "
-              f"{r['mean_sims']:10.1f} {r['median_best']:14.4f}")
+              f"{r['mean_sims']:10.1f} {r['median_used']:22.1f} {r['median_best']:14.4f}")
         print(f"{'':28s} simulations of the falsified runs: {sorted(r['sims'])}")
 
 

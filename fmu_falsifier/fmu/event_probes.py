@@ -173,6 +173,12 @@ def after_event(loop, pre: PreEvent, x_plus: np.ndarray, states_changed: bool, i
                      pre.f_minus, f_plus, pre.indicator, pre.g_x, pre.g_u, pre.g_t, H_x, H_u, probed)
 
 
+def discard(loop, pre: PreEvent) -> None:
+    """Free the FMU state that :func:`before_event` saved (the event ended the simulation)."""
+    if pre.saved is not None:
+        loop.inst.fmu.freeFMUstate(pre.saved)
+
+
 def _reset_jacobians(loop, pre: PreEvent) -> tuple[np.ndarray, np.ndarray]:
     """∂h/∂x⁻ and ∂h/∂u by probes that stay on the crossed side of the surface (module docstring)."""
     x, u, f = pre.x_minus, pre.u, pre.f_minus

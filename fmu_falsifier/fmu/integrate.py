@@ -186,7 +186,8 @@ class MeLoop:
                            "FMU has event indicators whose crossings cut substeps; use another gradient "
                            "mode for it", fmu=self.sys.name)
         self.watch, self.termination, self.event_cause = None, None, None
-        self.probe = req.jac_stages or req.jac_at is not None  # costate jumps need each event probed
+        # costate jumps need each event probed (a loop with its own event Jacobians probes itself)
+        self.probe = (req.jac_stages or req.jac_at is not None) and not self._overrides("_handle_event")
         self.interval_steps: tuple[int, list] = (-1, [])
         jumps = np.ones(n, bool)
         jumps[1:] = np.any(w[:, 1:] != w[:, :-1], axis=0)
@@ -319,7 +320,9 @@ class MeLoop:
         update = events.event_mode(self.inst, self.buf, self.sys.name, x,
                                    self.set_discrete_inputs if self.discrete_inputs else None)
         x_new, next_event = update.x, update.next_event
-        if pre is not None and not update.terminate:
+        if pre is not None and update.terminate:
+            event_probes.discard(self, pre)
+        elif pre is not None:
             at_grid = k < len(self.grid) and t == self.grid[k]
             jump = event_probes.after_event(self, pre, x_new, update.states_changed, k, at_grid, kind)
             res.jumps.append(jump)

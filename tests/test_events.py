@@ -233,14 +233,15 @@ def test_a_grid_point_records_the_values_after_its_event(fmu_path):
                                                                              strict=True))
 
 
-def test_gradient_run_with_events_records_them_and_says_it_is_not_exact(ball):
+def test_gradient_run_with_events_records_the_cut_steps_for_the_jumps(ball):
     _, system = ball
     times = np.arange(101) * DT
     tr = system.simulate({}, times, solver="rk4", record_stages=True)
     assert tr.stages is not None and tr.stages.state_events
     k, t = tr.stages.state_events[0]
     assert times[k] < t <= times[k + 1] and abs(t - bounce_times(1)[0]) < 1e-9
-    assert any("stage Jacobians do not include the event" in n for n in tr.info["notes"])
+    assert any("costate jumps" in n for n in tr.info["notes"])
+    assert any(getattr(p, "to_event", False) for p in tr.stages.event_pieces[k])   # the cut step itself
     assert tr.stages.jac.shape[0] == len(times) - 1 and np.all(np.isfinite(tr.stages.jac))
 
 

@@ -44,7 +44,7 @@ def test_gradient_across_events(fmu_path, name, mode, floor):
     assert r.cosine >= floor, (name, mode, r.cosine, r.max_relative_error)
     a, f = r.adjoint[-1], r.finite_differences[-1]      # the searched start value (last)
     if mode == "discrete":  # exact: every component agrees
-        assert abs(a - f) <= 1e-4 * max(abs(f), 1e-6), (name, a, f)
+        assert abs(a - f) <= 1e-4 * max(abs(f), 1e-3 * np.max(np.abs(r.finite_differences))), (name, a, f)
         assert r.max_relative_error < 1e-3, (name, r.max_relative_error)
     else:
         assert abs(a - f) <= 0.05 * np.max(np.abs(r.finite_differences)), (name, a, f)

@@ -1,6 +1,7 @@
 """Issue 15: sparse and recomputed Jacobians along the trajectory give the dense gradient to round-off.
 
-Every storage runs on the real FMU (HeatRod10, LinearTest, SteamCondenser); the dense path is the
+Every storage runs on the real FMU (HeatRod10, LinearTest, SteamCondenser, and BouncingBall, whose
+bounces make the backward passes apply the costate jumps at events); the dense path is the
 reference (it is the batched one checked against finite differences in tests/test_adjoint.py).
 """
 
@@ -22,6 +23,8 @@ CASES = {
                   {"T_c": lambda t: 20.0 + 8.0 * np.sin(5.7 * t)}),
     "LinearTest": ("always[3,4] {y} <= 0.05", None),
     "SteamCondenser": ("always[3,4] (p >= 87 and p <= 87.5)", {"Fs": lambda t: 4.0 + 0.01 * np.sin(2 * t)}),
+    # state events with resets: the costate jumps (issue 14) must ride along in every storage
+    "BouncingBall": ("always[1,4] (h <= 0.4)", {"F": lambda t: 2.0 * np.sin(3.0 * t)}),
 }
 
 
@@ -67,8 +70,8 @@ def test_discrete_gradient_equals_dense(systems, name, storage):
     _, ref = grad(systems[name], name, "discrete", "dense")
     tr, g = grad(systems[name], name, "discrete", storage, memory=0.05)
     assert (ref.storage, g.storage, tr.info["gradient_storage"]) == ("dense", storage, storage)
-    if storage == "recompute":   # a budget of 50 kB: many replayed segments
-        assert tr.stages.jac is None and tr.stages.recompute.replays > 2
+    if storage == "recompute":   # a budget of 50 kB: several replayed segments (2 states: fewer)
+        assert tr.stages.jac is None and tr.stages.recompute.replays >= 2
     assert_same(g, ref)
 
 

@@ -112,9 +112,12 @@ class Stages:
     h: np.ndarray                 # (n-1,) substep length of each grid interval
     jac: np.ndarray | None
     state_jumps: list[int]        # grid intervals where an event changed the continuous states
-    # (grid interval, event time) of state events that cut a substep: that substep's stage
-    # Jacobians are those of the uncut trial step, so the exact adjoint is not exact there
+    # (grid interval, event time) of state events that cut a substep; ``jac`` holds the uncut trial
+    # step there, so such intervals are differentiated from ``event_pieces`` instead: every RK4
+    # step actually taken (event_probes.StepPiece) and every event (event_probes.EventJump) in order
     state_events: list[tuple[int, float]] = field(default_factory=list)
+    event_pieces: dict[int, list] = field(default_factory=dict)
+    grid_jumps: dict[int, list] = field(default_factory=dict)  # events at grid point k (before it)
     storage: str = "dense"
     pattern: SparsePattern | None = None
     recompute: Callable[[int, int], Stages] | None = None

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from ..trace import Trace
+from .events import continuous_interval, continuous_jump, jumps_by_interval
 
 
 def continuous_backward(trace: Trace, J: np.ndarray, lam: np.ndarray, dw: np.ndarray,
@@ -34,10 +35,14 @@ def continuous_backward(trace: Trace, J: np.ndarray, lam: np.ndarray, dw: np.nda
     K4 = At0 @ (I + h * K3)
     R = I + (h / 6.0) * (K1 + 2 * K2 + 2 * K3 + K4)          # λ_k = R_k λ_{k+1}
     G = 0.5 * h * (B1.transpose(0, 2, 1) + B0.transpose(0, 2, 1) @ R)  # ∫ Bᵀλ over the interval
+    jumps = jumps_by_interval(trace.info)
     for k in range(ks - 1, -1, -1):
+        if k in jumps:                    # events in interval k (or at grid point k+1): events.py
+            lam = continuous_interval(J[k], J[k + 1], trace.times[k], trace.times[k + 1], jumps[k], lam, dw, k, nx)
+            continue
         dw[:, k] += G[k] @ lam
         lam = R[k] @ lam
-    return lam
+    return continuous_jump(jumps.get(-1, []), lam, dw, -1)
 
 
 def interpolated_jacobians(t: np.ndarray, jac: dict[int, np.ndarray], ks: int) -> np.ndarray:
@@ -68,10 +73,16 @@ def sparse_continuous_backward(trace: Trace, jac: Any, lam: np.ndarray, dw: np.n
     vjp = jac.pattern.vjp
     values = interpolated_values(trace.times, jac.values, ks)
     h_all = np.diff(trace.times[: ks + 1])
+    jumps = jumps_by_interval(trace.info)
     V1 = values(ks)
     for k in range(ks - 1, -1, -1):
         h = float(h_all[k])
         V0 = values(k)
+        if k in jumps:   # events in interval k (or at grid point k+1): dense for this interval only
+            lam = continuous_interval(jac.pattern.dense(V0), jac.pattern.dense(V1), trace.times[k],
+                                      trace.times[k + 1], jumps[k], lam, dw, k, nx)
+            V1 = V0
+            continue
         Vm = 0.5 * (V0 + V1)
         g1 = vjp(V1, lam)
         K1 = g1[:nx]
@@ -81,7 +92,7 @@ def sparse_continuous_backward(trace: Trace, jac: Any, lam: np.ndarray, dw: np.n
         lam_k = lam + (h / 6.0) * (K1 + 2 * K2 + 2 * K3 + K4)
         dw[:, k] += 0.5 * h * (g1[nx:] + vjp(V0, lam_k)[nx:])
         lam, V1 = lam_k, V0
-    return lam
+    return continuous_jump(jumps.get(-1, []), lam, dw, -1)
 
 
 def interpolated_values(t: np.ndarray, values: dict[int, np.ndarray], ks: int):

@@ -21,6 +21,7 @@ import numpy as np
 
 from ..fmu.jacobian_storage import recompute_unavailable
 from ..trace import Trace
+from .events import event_steps, grid_jump, interval_map, jumps_enabled
 
 
 def discrete_backward(trace: Trace, lam: np.ndarray, dw: np.ndarray, ks: int) -> np.ndarray:
@@ -32,7 +33,7 @@ def discrete_backward(trace: Trace, lam: np.ndarray, dw: np.ndarray, ks: int) ->
     nx = lam.shape[0]
     storage = getattr(st, "storage", "dense")
     if storage == "sparse":
-        return sparse_backward(st, lam, dw, 0, ks, 0)
+        return grid_jump(st, sparse_backward(st, lam, dw, 0, ks, 0), dw, 0)
     if storage == "recompute":
         if st.recompute is None:
             raise ValueError(recompute_unavailable())
@@ -41,20 +42,28 @@ def discrete_backward(trace: Trace, lam: np.ndarray, dw: np.ndarray, ks: int) ->
             a = ((b - 1) // st.segment) * st.segment
             seg = st.recompute(a, b)
             lam = (sparse_backward if seg.storage == "sparse" else dense_backward)(seg, lam, dw, 0, b - a, a)
+            if a == 0:
+                lam = grid_jump(seg, lam, dw, 0)   # events at the first grid point
             seg, b = None, a   # dropped before the next replay: its buffer is reused (stage_buffer)
         return lam
     M, N = rk4_step_jacobians(st, nx, ks)
+    event_steps(st, M, N, ks)             # intervals with located events: their own chain (events.py)
     for k in range(ks - 1, -1, -1):
+        lam = grid_jump(st, lam, dw, k + 1)   # events at grid point k+1, before it is recorded
         dw[:, k] += N[k].T @ lam
         lam = M[k].T @ lam
-    return lam
+    return grid_jump(st, lam, dw, 0)
 
 
 def dense_backward(st: Any, lam: np.ndarray, dw: np.ndarray, lo: int, hi: int, offset: int) -> np.ndarray:
     """The reverse sweep over steps ``hi-1..lo`` of the dense ``st``, into ``dw[:, offset + k]``
-    (matrix–vector products: a replayed segment of a large model never forms nx × nx products)."""
+    (matrix–vector products: a replayed segment of a large model never forms nx × nx products).
+    Intervals with located events take their own chain and the jumps (:mod:`.events`)."""
     nx = lam.shape[0]
     for k in range(hi - 1, lo - 1, -1):
+        lam, done = _event_interval(st, lam, dw, k, offset)
+        if done:
+            continue
         h = float(st.h[k])
         for s in range(st.substeps - 1, -1, -1):
             J = st.jac[k, s]
@@ -64,16 +73,34 @@ def dense_backward(st: Any, lam: np.ndarray, dw: np.ndarray, lo: int, hi: int, o
 
 
 def sparse_backward(st: Any, lam: np.ndarray, dw: np.ndarray, lo: int, hi: int, offset: int) -> np.ndarray:
-    """The sweep over steps ``hi-1..lo`` of the compressed ``st``, into ``dw[:, offset + k]``."""
+    """The sweep over steps ``hi-1..lo`` of the compressed ``st``, into ``dw[:, offset + k]``; intervals
+    with located events as in :func:`dense_backward`."""
     vjp = st.pattern.vjp
     nx = lam.shape[0]
     for k in range(hi - 1, lo - 1, -1):
+        lam, done = _event_interval(st, lam, dw, k, offset)
+        if done:
+            continue
         h = float(st.h[k])
         for s in range(st.substeps - 1, -1, -1):
             V = st.jac[k, s]
             lam, gu = rk4_step_vjp(lambda i, c, V=V: vjp(V[i], c), h, lam, nx)
             dw[:, offset + k] += gu
     return lam
+
+
+def _event_interval(st: Any, lam: np.ndarray, dw: np.ndarray, k: int, offset: int) -> tuple[np.ndarray, bool]:
+    """The jumps at grid point ``k+1``, then interval ``k`` if it has a located event (its chain of
+    pieces, :func:`~.events.interval_map`: dense nx × nx for that interval only). Returns λ and
+    whether interval ``k`` is done (else the plain sweep still has to take it)."""
+    view = dw[:, offset:]
+    lam = grid_jump(st, lam, view, k + 1)
+    pieces = getattr(st, "event_pieces", {}).get(k) if jumps_enabled() else None
+    if not pieces:
+        return lam, False
+    M, N = interval_map(pieces, lam.shape[0], dw.shape[0])
+    view[:, k] += N.T @ lam
+    return M.T @ lam, True
 
 
 def rk4_step_vjp(vjp, h: float, lam: np.ndarray, nx: int) -> tuple[np.ndarray, np.ndarray]:

@@ -123,7 +123,8 @@ def unsupported(problem: Problem, *, gradient_mode: str | None = None) -> list[s
     missing = [n for n in signal_names(problem.requirement.formula) if n not in recorded]
     if missing:
         out.append(f"the requirement uses {', '.join(map(repr, missing))}, which the trace does not "
-                   "record (it records the FMU's states, outputs and inputs"
+                   "record (it records the FMU's states, outputs, inputs and discrete locals; not "
+                   "parameters or Real locals"
                    + _skipped(system, missing) + ")")
     out += _cs_reasons(problem, iface)
     out += _gradient_reasons(problem, md, gradient_mode)

@@ -176,17 +176,18 @@ def test_termination_is_in_the_verdict_line_and_json(shipped_fmus, tmp_path):
 
 
 def test_check_refuses_an_unrecorded_requirement_before_searching(shipped_fmus, tmp_path):
-    spec = tank_spec(tmp_path, shipped_fmus, "always (overflowed < 1)")
+    # L_max is a parameter: the trace records states, outputs, inputs and discrete locals, not parameters
+    spec = tank_spec(tmp_path, shipped_fmus, "always (L < L_max)")
     junit = tmp_path / "junit.xml"
     proc = cli("check", spec, "--junit", junit)
     assert proc.returncode == 2, (proc.stdout, proc.stderr)
     errors = [ln for ln in proc.stderr.splitlines() if ln.startswith("fmu-falsify: error: ")]
-    assert len(errors) == 1 and "not supported for this run" in errors[0] and "'overflowed'" in errors[0]
+    assert len(errors) == 1 and "not supported for this run" in errors[0] and "'L_max'" in errors[0]
     assert proc.stdout == "" and "<error" in junit.read_text()
 
 
 def test_experiment_refuses_before_running_a_campaign(shipped_fmus, tmp_path):
-    spec = tank_spec(tmp_path, shipped_fmus, "always (overflowed < 1)")
+    spec = tank_spec(tmp_path, shipped_fmus, "always (L < L_max)")
     proc = cli("experiment", spec, "--methods", "ur", "--runs", "1", "--out", tmp_path / "exp")
     assert proc.returncode == 2 and "not supported for this run" in proc.stderr, proc.stderr
     assert not (tmp_path / "exp").exists()

@@ -215,11 +215,20 @@ class SparsePattern:
 def directional_values(inst, buf, coloring: Coloring, pattern: SparsePattern) -> np.ndarray:
     """The nonzeros of ``[[A, B], [C, D]]`` (``pattern`` from ``coloring``): one call per colour, no dense matrix."""
     f, c = inst.functions["fmi2GetDirectionalDerivative"], inst.c
-    nunk = buf.nx + buf.ny
-    out = np.empty(pattern.nnz)
+    nunk = buf.n_unknown   # the Real unknowns: non-Real outputs have no derivatives (their rows stay 0)
+    out = np.zeros(pattern.nnz)
     sens = buf.sens_np
+    if nunk == buf.nx + buf.ny:
+        where = None
+    else:   # row of [[A, B], [C, D]] -> its place among the Real unknowns the FMU is asked for
+        where = np.full(buf.nx + buf.ny, -1)
+        where[buf.unknown_rows] = np.arange(nunk)
     for vr, seed, g, rows, sl in zip(coloring.vr, coloring.seeds, coloring.groups, pattern.group_rows,
                                      pattern.slices, strict=True):
         inst.check("fmi2GetDirectionalDerivative", f(c, buf.unknown_vr, nunk, vr, len(g), seed, buf.sens))
-        out[sl] = sens[rows]
+        if where is None:
+            out[sl] = sens[rows]
+        else:
+            at = where[rows]
+            out[sl] = np.where(at >= 0, sens[np.maximum(at, 0)], 0.0)
     return out

@@ -1,8 +1,12 @@
-"""Running jobs on a Dask cluster: the same jobs, submitted to ``distributed``.
+"""Running jobs on a Dask cluster: the same jobs, submitted to ``distributed``, specs shipped.
 
-A task whose worker dies is retried by Dask and, once Dask gives up (``KilledWorker``),
-recorded as an error row. The spec and its FMU must be reachable from the workers (the same
-paths), since every worker builds its own problem from the job.
+The workers need not see the client's files: a job of the default problem factory (a spec
+file) travels with the spec's text, and its FMU's bytes are scattered once to every worker and
+cached there by SHA-256 (:mod:`.shipping`). Rows come back to the client, which alone writes the
+results file. Before submitting, every worker must run the client's fmu-falsifier version
+(:func:`check_workers`). A task whose worker dies is retried by Dask and, once Dask gives up
+(``KilledWorker``), recorded as an error row. Jobs of another factory are sent as they are:
+whatever that factory reads must be reachable from the workers.
 """
 
 from __future__ import annotations
@@ -10,9 +14,66 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from typing import Any
 
-from .jobs import Job, Row, error_row, run_job
+from ..errors import FalsifierError
+from .jobs import CampaignError, Job, Row, error_row, load_problem, run_job
+from .shipping import pack_spec, run_shipped
+
+#: Seconds to wait for the first worker to join the scheduler.
+WORKER_WAIT = 60.0
+PACKAGE = "fmu-falsifier"  # its distribution name, as importlib.metadata knows it
+
+
+def check_workers(client: Any, wait: float = WORKER_WAIT) -> None:
+    """At least one worker, and every worker running the client's fmu-falsifier version."""
+    from .. import __version__
+
+    try:
+        client.wait_for_workers(1, timeout=wait)
+    except TimeoutError:
+        raise CampaignError(f"no Dask worker joined the scheduler at {client.scheduler.address} "
+                            f"within {wait:g} s") from None
+    versions = client.get_versions(check=False, packages=[PACKAGE])
+    bad = {addr: info.get("packages", {}).get(PACKAGE) for addr, info in versions.get("workers", {}).items()}
+    bad = {addr: v for addr, v in bad.items() if v != __version__}
+    if bad:
+        addr, v = next(iter(sorted(bad.items())))
+        found = "no fmu-falsifier installed" if v is None else f"fmu-falsifier {v}"
+        raise CampaignError(f"Dask worker {addr} has {found}, the client {__version__} ({len(bad)} worker(s) "
+                            "differ): install the same fmu-falsifier version on every worker")
+
+
+def ship(client: Any, todo: Sequence[Job], record: Callable[[Row], None]) -> list[tuple[Job, Callable, tuple]]:
+    """``(job, function, arguments)`` to submit for every job; a spec that cannot be shipped is error rows.
+
+    Each spec is read once and each FMU (by hash) is scattered once, to every worker.
+    """
+    packed: dict[str, Any] = {}
+    scattered: dict[str, Any] = {}
+    calls = []
+    for job in todo:
+        if job.factory is not load_problem:
+            calls.append((job, run_job, (job,)))
+            continue
+        path = job.spec.partition("#")[0]
+        if path not in packed:
+            try:
+                factory, data = pack_spec(path)
+            except (FalsifierError, OSError) as exc:
+                packed[path] = f"{type(exc).__name__}: {exc}"
+            else:
+                packed[path] = factory
+                if factory.fmu_sha256 not in scattered:
+                    scattered[factory.fmu_sha256] = client.scatter(data, broadcast=True, hash=False)
+        factory = packed[path]
+        if isinstance(factory, str):
+            record(error_row(job, factory))
+            continue
+        shipped = replace(job, factory=factory)
+        calls.append((shipped, run_shipped, (shipped, scattered[factory.fmu_sha256])))
+    return calls
 
 
 def run_dask(todo: Sequence[Job], scheduler: Any, record: Callable[[Row], None],
@@ -25,12 +86,16 @@ def run_dask(todo: Sequence[Job], scheduler: Any, record: Callable[[Row], None],
         client = scheduler
     else:
         address = getattr(scheduler, "scheduler_address", scheduler)
-        client, own = Client(address, set_as_default=False), True
+        try:
+            client, own = Client(address, set_as_default=False), True
+        except (OSError, ValueError, TypeError) as exc:
+            raise CampaignError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
     try:
+        check_workers(client)
         futures = {}
-        for j in todo:
-            fut = client.submit(run_job, j, pure=False, key=f"fmu-falsify-{j.run}-{os.urandom(6).hex()}")
-            futures[fut] = j
+        for job, fn, args in ship(client, todo, record):
+            fut = client.submit(fn, *args, pure=False, key=f"fmu-falsify-{job.run}-{os.urandom(6).hex()}")
+            futures[fut] = job
         pending = list(futures)
         while pending:
             if stopped():

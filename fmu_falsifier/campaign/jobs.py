@@ -28,6 +28,7 @@ from ..report import run_document
 if TYPE_CHECKING:
     from ..problem import Problem
     from ..search.base import Result
+    from ..spec import Spec
 
 ProblemFactory = Callable[[str], "Problem | ProblemSetup"]
 Row = dict[str, Any]
@@ -72,11 +73,15 @@ def load_problem(spec_ref: str) -> ProblemSetup:
     from ..spec import load_spec
 
     path, _, requirement = str(spec_ref).partition("#")
-    spec = load_spec(path)
+    return spec_setup(load_spec(path), requirement or None)
+
+
+def spec_setup(spec: Spec, requirement: str | None) -> ProblemSetup:
+    """A loaded spec's problem for ``requirement`` (``None``: its only one) with its strategy defaults."""
     defaults: dict[str, Any] = {}
     if any(i.parameterization != "grid" for i in spec.inputs):
         defaults["parameterization"] = spec.parameterization()
-    return ProblemSetup(spec.problem(requirement or None), defaults, spec.method, dict(spec.method_options))
+    return ProblemSetup(spec.problem(requirement), defaults, spec.method, dict(spec.method_options))
 
 
 def run_seed(base_seed: int, run: int) -> int:
@@ -138,7 +143,8 @@ def _setup(job: Job) -> ProblemSetup:
     store = getattr(_cache, "problems", None)
     if store is None:
         store = _cache.problems = {}
-    fkey = (getattr(job.factory, "__module__", ""), getattr(job.factory, "__qualname__", repr(job.factory)),
+    fkey = (getattr(job.factory, "__module__", ""),
+            getattr(job.factory, "cache_key", None) or getattr(job.factory, "__qualname__", repr(job.factory)),
             job.spec)
     if fkey not in store:
         made = job.factory(job.spec)

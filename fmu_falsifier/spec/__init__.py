@@ -19,8 +19,8 @@ TOML values into problems), :mod:`.load` (one reader per section of the file).
 >>> result = falsify(problem, search=spec.strategy(), budget=spec.budget(), seed=spec.seed)  # doctest: +SKIP
 """
 
-from .load import METHODS, PARAMETERIZATIONS, SOLVERS, known_methods, load_spec, load_specs
+from .load import METHODS, PARAMETERIZATIONS, SOLVERS, known_methods, load_spec, load_spec_text, load_specs
 from .model import InputSpec, RequirementSpec, Spec
 
-__all__ = ["load_spec", "load_specs", "Spec", "InputSpec", "RequirementSpec", "known_methods", "METHODS",
-           "PARAMETERIZATIONS", "SOLVERS"]
+__all__ = ["load_spec", "load_spec_text", "load_specs", "Spec", "InputSpec", "RequirementSpec", "known_methods",
+           "METHODS", "PARAMETERIZATIONS", "SOLVERS"]

@@ -58,20 +58,33 @@ def load_spec(path: str | Path, *, system: FmuSystem | None = None, opener: Any 
         raise SpecError(str(path), ["no such spec file"]) from None
     except (OSError, UnicodeDecodeError) as exc:
         raise SpecError(str(path), [f"cannot read the spec file: {exc}"]) from None
+    return load_spec_text(text, path, system=system, opener=opener)
+
+
+def load_spec_text(text: str, path: str | Path, *, fmu_path: str | Path | None = None,
+                   system: FmuSystem | None = None, opener: Any = None) -> Spec:
+    """A spec from its TOML ``text``, as if read from ``path`` (which need not exist here).
+
+    ``fmu_path`` replaces the spec's ``fmu`` (resolved against ``path``'s folder) by a file
+    given directly: a campaign worker rebuilds a spec shipped from the client this way, with
+    the FMU pointing at its cached copy.
+    """
+    path = Path(path)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise SpecError(str(path), [f"not valid TOML: {exc}"]) from None
-    return _validate(path, text, data, system, opener)
+    return _validate(path, text, data, system, opener, fmu_path)
 
 
-def _validate(path: Path, text: str, data: dict[str, Any], system: Any, opener: Any = None) -> Spec:
+def _validate(path: Path, text: str, data: dict[str, Any], system: Any, opener: Any = None,
+              fmu_override: str | Path | None = None) -> Spec:
     """Every section checked into one :class:`Checker`; the :class:`Spec`, or a SpecError listing all."""
     c = Checker(text)
     c.keys("", data, TOP_KEYS)
     name = c.string("", data, "name", path.stem) or path.stem
     description = c.string("", data, "description", "") or ""
-    fmu_rel, fmu_path, system = _fmu(c, path, data, system, opener)
+    fmu_rel, fmu_path, system = _fmu(c, path, data, system, opener, fmu_override)
     horizon, grid = _horizon_and_grid(c, data)
     seed = _seed(c, data)
     simulation = _sim_options(c, data, "simulation", SimulationOptions())
@@ -113,10 +126,13 @@ def _markers(c: Checker, data: dict[str, Any]) -> tuple[str, ...]:
 
 
 def _fmu(c: Checker, path: Path, data: dict[str, Any], system: Any, opener: Any,
-         ) -> tuple[str | None, Path, Any]:
-    """``fmu``: the path (relative to the spec file) and the opened FMU (``None`` if it cannot open)."""
+         override: str | Path | None = None) -> tuple[str | None, Path, Any]:
+    """``fmu``: the path (relative to the spec file, or ``override``) and the opened FMU (``None`` if it
+    cannot open)."""
     fmu_rel = c.string("", data, "fmu", required=True)
     fmu_path = (path.parent / fmu_rel).resolve() if fmu_rel else path.parent
+    if fmu_rel and override is not None:
+        fmu_path = Path(override).resolve()
     if fmu_rel is not None and system is None:
         if not fmu_path.is_file():
             c.add("", "fmu", f"no such file {fmu_path} (the path is relative to the spec file)", fmu_rel)

@@ -21,8 +21,9 @@ from pathlib import Path
 
 import pytest
 
+from fmu_falsifier import __version__
 from fmu_falsifier.budget import Budget
-from fmu_falsifier.campaign import Job, make_jobs, read_results, run_campaign, summarize
+from fmu_falsifier.campaign import CampaignError, Job, make_jobs, read_results, run_campaign, summarize
 from fmu_falsifier.campaign.shipping import CACHE_ENV, sha256
 
 distributed = pytest.importorskip("distributed")
@@ -67,12 +68,13 @@ def jobs(sims: int = 40) -> list[Job]:
 class Cluster:
     """``dask scheduler`` and ``dask worker`` processes in ``folder`` (its own FMU cache inside)."""
 
-    def __init__(self, folder: Path, workers: int = 2) -> None:
+    def __init__(self, folder: Path, workers: int = 2, env: dict[str, str] | None = None) -> None:
         folder.mkdir(parents=True)
         self.folder, self.procs, self.logs = folder, [], []
         self.file = folder / "scheduler.json"
+        extra = env or {}
         env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PWD")}
-        env.update({CACHE_ENV: str(folder / "fmu-cache"), "PYTHONUNBUFFERED": "1"})
+        env.update({CACHE_ENV: str(folder / "fmu-cache"), "PYTHONUNBUFFERED": "1", **extra})
         try:
             self._start("scheduler", [str(DASK), "scheduler", "--host", "127.0.0.1", "--port", "0",
                                       "--scheduler-file", str(self.file), "--no-dashboard"], env)
@@ -224,3 +226,17 @@ def test_resume_on_a_new_cluster(reference, client_dir, tmp_path, monkeypatch) -
         second.stop()
     assert resumed.complete and resumed.skipped == len(done)
     assert stable(resumed.table) == stable(reference.table)
+
+
+def test_a_worker_with_another_version_is_refused(client_dir, tmp_path, monkeypatch) -> None:
+    monkeypatch.chdir(client_dir)
+    other = tmp_path / "site" / "fmu_falsifier-9.9.0.dist-info"       # another install, first on sys.path
+    other.mkdir(parents=True)
+    (other / "METADATA").write_text("Metadata-Version: 2.1\nName: fmu-falsifier\nVersion: 9.9.0\n")
+    cluster = Cluster(tmp_path / "cluster", workers=1, env={"PYTHONPATH": str(other.parent)})
+    try:
+        with pytest.raises(CampaignError, match=f"has fmu-falsifier 9.9.0, the client {__version__}"):
+            run_campaign(jobs()[:1], tmp_path / "out", dask_scheduler=cluster.address)
+    finally:
+        cluster.stop()
+    assert read_results(tmp_path / "out" / "results.jsonl") == []

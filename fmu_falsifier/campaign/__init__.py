@@ -20,13 +20,16 @@ worker's run is recorded as an error row (``worker died: signal SIGSEGV``), a fr
 takes its place and the campaign goes on. The same mechanism enforces a per-job wall-clock
 ``timeout`` (a hung FMU is killed and recorded), and shuts the workers down on an interrupt.
 
-*Dask*: ``dask_scheduler=ADDRESS`` (or a ``distributed`` cluster / client) submits the same jobs
-to a Dask cluster; a task whose worker dies is retried by Dask and, once Dask gives up
-(``KilledWorker``), recorded as an error row.
+*Dask*: ``dask_scheduler=ADDRESS`` (a scheduler file, or a ``distributed`` cluster / client)
+submits the same jobs to a Dask cluster whose workers need not see the client's files: a spec
+job travels with the spec's text, its FMU's bytes are sent once per worker and cached there by
+SHA-256 (:mod:`.shipping`), and every worker must run the client's fmu-falsifier version. A task
+whose worker dies is retried by Dask and, once Dask gives up (``KilledWorker``), recorded as an
+error row. See ``docs/cluster.md``.
 
 Rooms: :mod:`.jobs` (jobs and one run to its row), :mod:`.store` (the JSONL file, the table),
-:mod:`.local` (supervised worker processes), :mod:`.dask_runner`, :mod:`.runner`
-(:func:`run_campaign`).
+:mod:`.local` (supervised worker processes), :mod:`.shipping` (a spec and its FMU to a worker
+that does not see them), :mod:`.dask_runner`, :mod:`.runner` (:func:`run_campaign`).
 
 Interrupts: SIGINT and SIGTERM stop the campaign cleanly — the workers are terminated, the
 JSONL already holds every finished run, and ``table.md``, ``table.json`` and

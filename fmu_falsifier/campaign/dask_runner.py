@@ -78,7 +78,8 @@ def ship(client: Any, todo: Sequence[Job], record: Callable[[Row], None]) -> lis
 
 def run_dask(todo: Sequence[Job], scheduler: Any, record: Callable[[Row], None],
              stopped: Callable[[], bool]) -> None:
-    """Run ``todo`` on the cluster at ``scheduler`` (an address, a cluster or a ``distributed.Client``)."""
+    """Run ``todo`` on the cluster at ``scheduler``: an address, a scheduler file (``*.json``, as
+    ``dask scheduler --scheduler-file`` writes it), a cluster or a ``distributed.Client``."""
     from distributed import Client
 
     own = False
@@ -87,7 +88,11 @@ def run_dask(todo: Sequence[Job], scheduler: Any, record: Callable[[Row], None],
     else:
         address = getattr(scheduler, "scheduler_address", scheduler)
         try:
-            client, own = Client(address, set_as_default=False), True
+            if isinstance(address, str) and address.endswith(".json") and os.path.isfile(address):
+                client = Client(scheduler_file=address, set_as_default=False)   # dask scheduler --scheduler-file
+            else:
+                client = Client(address, set_as_default=False)
+            own = True
         except (OSError, ValueError, TypeError) as exc:
             raise CampaignError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
     try:

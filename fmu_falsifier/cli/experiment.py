@@ -78,7 +78,9 @@ def register(sub: Any, common: argparse.ArgumentParser) -> None:
     p.add_argument("--runs", type=positive_int, required=True, metavar="N")
     add_search_options(p, method=False)
     p.add_argument("--workers", type=positive_int, metavar="N")
-    p.add_argument("--dask-scheduler", metavar="ADDRESS")
+    p.add_argument("--dask-scheduler", metavar="ADDRESS",
+                   help="run on a Dask cluster: tcp://HOST:PORT or a scheduler file (*.json); the spec and "
+                        "its FMU are shipped to the workers")
     p.add_argument("--resume", action="store_true")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_experiment)

@@ -217,3 +217,22 @@ def test_dask_cluster_runs_the_same_campaign(reference, specs, tmp_path) -> None
     others = summarize(r for r in result.rows if r["spec"] != specs["segfault"])
     assert stable(others) == stable(reference.table)
     assert {r["pid"] for r in result.rows if r["status"] == "ok"} - {os.getpid()}  # ran in the workers
+
+
+def test_a_shipped_spec_runs_from_its_text_and_the_cached_fmu(fmu_path, tmp_path, monkeypatch) -> None:
+    import shutil
+    from dataclasses import replace
+
+    from fmu_falsifier.campaign.shipping import CACHE_ENV, pack_spec, run_shipped, store_fmu
+
+    monkeypatch.setenv(CACHE_ENV, str(tmp_path / "cache"))
+    shutil.copy(fmu_path("FaultyError"), tmp_path / "model.fmu")
+    spec = write_spec(tmp_path, "gone", Path("model.fmu"), "always (y < 5)")
+    factory, data = pack_spec(spec)
+    (tmp_path / "model.fmu").unlink()                 # the worker sees neither the spec nor the FMU
+    Path(spec).unlink()
+    with pytest.raises(CampaignError, match="another SHA-256"):
+        store_fmu(factory, data[:-1] + bytes([data[-1] ^ 1]))
+    row = run_shipped(replace(Job(spec, "ur", 0, 1, Budget(max_simulations=5)), factory=factory), data)
+    assert row["status"] == "ok" and row["spec"] == spec and row["simulations"] == 5
+    assert factory.fmu_file.read_bytes() == data and factory.fmu_file.parent.name == factory.fmu_sha256

@@ -1,8 +1,9 @@
 """Running jobs on a Dask cluster: the same jobs, submitted to ``distributed``, specs shipped.
 
 The workers need not see the client's files: a job of the default problem factory (a spec
-file) travels with the spec's text, and its FMU's bytes are scattered once to every worker and
-cached there by SHA-256 (:mod:`.shipping`). Rows come back to the client, which alone writes the
+file) travels with the spec's text, and its FMU's bytes go once to every worker (a worker
+plugin, :mod:`.fmu_plugin`, so a worker that joins later gets them too) and are cached there by
+SHA-256 (:mod:`.shipping`). Rows come back to the client, which alone writes the
 results file. Before submitting, every worker must run the client's fmu-falsifier version
 (:func:`check_workers`). A task whose worker dies is retried by Dask and, once Dask gives up
 (``KilledWorker``), recorded as an error row. Jobs of another factory are sent as they are:
@@ -45,13 +46,16 @@ def check_workers(client: Any, wait: float = WORKER_WAIT) -> None:
                             "differ): install the same fmu-falsifier version on every worker")
 
 
-def ship(client: Any, todo: Sequence[Job], record: Callable[[Row], None]) -> list[tuple[Job, Callable, tuple]]:
+def ship(client: Any, todo: Sequence[Job], record: Callable[[Row], None],
+         plugins: list[str]) -> list[tuple[Job, Callable, tuple]]:
     """``(job, function, arguments)`` to submit for every job; a spec that cannot be shipped is error rows.
 
-    Each spec is read once and each FMU (by hash) is scattered once, to every worker.
+    Each spec is read once and each FMU (by hash) is registered once as a worker plugin, which
+    the scheduler runs on every worker, now and as workers join; ``plugins`` gets their names.
     """
+    from .fmu_plugin import FmuCachePlugin
+
     packed: dict[str, Any] = {}
-    scattered: dict[str, Any] = {}
     calls = []
     for job in todo:
         if job.factory is not load_problem:
@@ -65,14 +69,16 @@ def ship(client: Any, todo: Sequence[Job], record: Callable[[Row], None]) -> lis
                 packed[path] = f"{type(exc).__name__}: {exc}"
             else:
                 packed[path] = factory
-                if factory.fmu_sha256 not in scattered:
-                    scattered[factory.fmu_sha256] = client.scatter(data, broadcast=True, hash=False)
+                plugin = FmuCachePlugin(factory, data)
+                if plugin.name not in plugins:
+                    client.register_plugin(plugin, name=plugin.name)
+                    plugins.append(plugin.name)
         factory = packed[path]
         if isinstance(factory, str):
             record(error_row(job, factory))
             continue
         shipped = replace(job, factory=factory)
-        calls.append((shipped, run_shipped, (shipped, scattered[factory.fmu_sha256])))
+        calls.append((shipped, run_shipped, (shipped,)))
     return calls
 
 
@@ -95,10 +101,11 @@ def run_dask(todo: Sequence[Job], scheduler: Any, record: Callable[[Row], None],
             own = True
         except (OSError, ValueError, TypeError) as exc:
             raise CampaignError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
+    plugins: list[str] = []
     try:
         check_workers(client)
         futures = {}
-        for job, fn, args in ship(client, todo, record):
+        for job, fn, args in ship(client, todo, record, plugins):
             fut = client.submit(fn, *args, pure=False, key=f"fmu-falsify-{job.run}-{os.urandom(6).hex()}")
             futures[fut] = job
         pending = list(futures)
@@ -120,5 +127,10 @@ def run_dask(todo: Sequence[Job], scheduler: Any, record: Callable[[Row], None],
                     row = error_row(job, f"{type(exc).__name__}: {exc}")
                 record(row)
     finally:
+        for name in plugins:               # the scheduler need not keep the FMUs after the campaign
+            try:
+                client.unregister_worker_plugin(name)
+            except Exception:  # a worker or the scheduler already gone: nothing to keep
+                pass
         if own:
             client.close()

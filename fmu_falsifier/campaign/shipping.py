@@ -4,8 +4,8 @@ On a real cluster (workers on other hosts, or started in another folder) a spec 
 nothing to a worker. So the client reads each spec once — its TOML text and the FMU it names —
 and a job travels with a :class:`ShippedSpec` factory instead of the path: the spec's text, and
 the FMU's SHA-256 and file name. The FMU's bytes travel separately, once per worker (the Dask
-runner scatters them to every worker), and each worker keeps them in a cache folder keyed by
-the hash (:func:`cache_dir`, ``$FMU_FALSIFIER_CACHE``), so a worker writes each FMU once, however
+runner registers a worker plugin, :mod:`.fmu_plugin`), and each worker keeps them in a cache
+folder keyed by the hash (:func:`cache_dir`, ``$FMU_FALSIFIER_CACHE``), so a worker writes each FMU once, however
 many runs use it. The worker then rebuilds the spec from its text with the FMU pointing at the
 cached copy (:func:`~fmu_falsifier.spec.load_spec_text`); the row's ``spec`` is still the client's
 reference, so results, resume and tables are the same as for a local campaign.
@@ -100,11 +100,15 @@ def store_fmu(factory: ShippedSpec, data: bytes) -> Path:
     return target
 
 
-def run_shipped(job: Job, fmu: bytes) -> Row:
-    """Run a job whose factory is a :class:`ShippedSpec`, after caching its FMU (``fmu``: the bytes)."""
+def run_shipped(job: Job, fmu: bytes | None = None) -> Row:
+    """Run a job whose factory is a :class:`ShippedSpec` on a worker that has its FMU in the cache
+    (or caching it first from ``fmu``, its bytes)."""
     assert isinstance(job.factory, ShippedSpec)
     try:
-        store_fmu(job.factory, fmu)
+        if fmu is not None:
+            store_fmu(job.factory, fmu)
+        elif not job.factory.fmu_file.is_file():
+            raise CampaignError(f"{job.factory.fmu_file} is missing (the worker plugin did not run here)")
     except (OSError, CampaignError) as exc:
         return error_row(job, f"cannot cache the FMU on the worker: {exc}")
     return run_job(job)

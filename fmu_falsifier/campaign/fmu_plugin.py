@@ -20,7 +20,7 @@ class FmuCachePlugin(WorkerPlugin):
 
     def __init__(self, factory: ShippedSpec, data: bytes) -> None:
         self.factory, self.data = factory, data
-        self.name = f"fmu-falsifier-fmu-{factory.fmu_sha256[:20]}"
+        self.name = f"fmu-falsifier-fmu-{factory.fmu_sha256[:20]}-{factory.fmu_name}"  # the file it writes
 
     def setup(self, worker: Any) -> None:
         store_fmu(self.factory, self.data)

@@ -41,9 +41,10 @@ def test_gradcheck_text_and_mode_override(shipped_fmus):
     proc = cli("gradcheck", "specs/steam_condenser.toml", "--mode", "continuous", "--directions", "3",
                "--requirement", "pressure")
     assert proc.returncode == 0, proc.stderr
-    first, second = proc.stdout.splitlines()
+    first, second, third = proc.stdout.splitlines()
     assert first.startswith("pressure: gradient OK: cosine ") and "over 3 directions (threshold 0.95)" in first
     assert "mode continuous" in second and "central differences 6" in second
+    assert third.startswith("  options checked: search ")
 
 
 def test_gradcheck_bad_input_is_one_line(shipped_fmus):
@@ -62,3 +63,21 @@ def test_verdict_names_an_untrustworthy_gradient():
     assert not r.ok
     assert r.verdict.startswith("gradient NOT trustworthy: cosine 0.4200000 over 8 directions is below 0.95")
     assert r.as_dict()["ok"] is False
+
+
+def test_gradcheck_uses_the_searchs_truncated_sampled_gradient(shipped_fmus):
+    """Maglev's spec truncates the sampled sweep to 0.05 s before t* (``local = { memory = 0.05 }``):
+    the check must verify that gradient (it once checked the untruncated one: cosine 0.40)."""
+    proc = cli("gradcheck", "specs/maglev_arch1.toml", "--requirement", "beta_003", "--json")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    (check,) = json.loads(proc.stdout)["checks"]
+    assert check["mode"] == "sampled" and check["method"] == "sa+gd"
+    assert check["options"]["memory"] == 0.05
+    lo, t_star = check["options"]["window"]
+    assert t_star - lo == pytest.approx(0.05)
+    assert check["coordinates"] and check["directions"] == 6  # the 6 samples in [t* - 0.05 s, t*]
+    assert check["cosine"] >= 0.999
+    # the probed run up to t* costs more than nothing and less than a full probed sweep
+    assert 0 < check["gradient_simulations"] < 5
+    text = cli("gradcheck", "specs/maglev_arch1.toml", "--requirement", "beta_003")
+    assert text.returncode == 0 and "options checked: search sa+gd; memory 0.05 s" in text.stdout

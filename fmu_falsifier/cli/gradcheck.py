@@ -1,16 +1,20 @@
 """``gradcheck SPEC``: is the gradient the search would use trustworthy on this FMU?
 
-Checks, for each requirement of the spec, the gradient of the mode the search picks
-(:func:`fmu_falsifier.gradient_modes.auto_mode`, or ``--mode``) against central differences
-of the real simulation (:func:`fmu_falsifier.gradients.verify.verify_gradient`). Exit 0 when
+Checks, for each requirement of the spec, the gradient the spec's search would use (its descent's
+``mode``, ``cost``, ``memory`` and ``structure`` from ``[search]``, the mode
+:func:`fmu_falsifier.gradient_modes.auto_mode` picks where it says ``auto``, or ``--mode``)
+against central differences of the real simulation of the same (truncated) quantity
+(:func:`fmu_falsifier.gradients.verify.verify_gradient`), and prints the options it used. Exit 0 when
 every check passes, 1 when one does not, 2 on an error.
 """
 
 from __future__ import annotations
 
 import argparse
+from collections.abc import Mapping
 from typing import Any
 
+from ..fmu.sampled import DiscreteStructure
 from ..gradient_modes import auto_mode
 from ..gradients.verify import ALL_MODES, verify_gradient
 from ..parameterization import as_scheme, bind
@@ -18,14 +22,52 @@ from .output import EXIT_FALSIFIED, EXIT_OK, print_json, stdout
 from .run_commands import load, requirements
 
 
+def search_gradient_options(spec: Any) -> dict[str, Any]:
+    """The gradient options of the spec's own search: its descent's (``gd``, ``vertex+gd``) or its
+    hybrid's local descent's (``[search] options = { local = {...} }``) mode, cost, memory, structure.
+
+    Built by the search's own registry (:meth:`Spec.strategy`), so the check sees exactly what a
+    campaign would use; empty when the method has no gradient descent (e.g. ``cmaes``).
+    """
+    strategy = spec.strategy()
+    descent = getattr(strategy, "local", strategy)
+    if not all(hasattr(descent, a) for a in ("mode", "cost", "memory", "structure")):
+        return {}
+    structure = descent.structure
+    if isinstance(structure, Mapping):  # from a spec: {derivatives = [...], update = [...], outputs = [...]}
+        structure = DiscreteStructure(**{k: tuple(v) for k, v in structure.items()})
+    return {"mode": descent.mode, "cost": descent.cost, "memory": descent.memory, "structure": structure,
+            "method": spec.method}
+
+
 def check_requirement(spec: Any, requirement: str, args: argparse.Namespace) -> dict[str, Any]:
     """One requirement's check as a plain document (what ``--json`` prints)."""
     problem = spec.problem(requirement)
-    mode = auto_mode(problem) if args.mode == "auto" else args.mode
+    opts = search_gradient_options(spec)
+    mode = args.mode if args.mode != "auto" else opts.get("mode", "auto")
+    mode = auto_mode(problem) if mode == "auto" else mode
     par = bind(as_scheme(spec.parameterization()), problem) if mode == "perturbation" else None
     result = verify_gradient(problem, mode=mode, parameterization=par, directions=args.directions,
-                             seed=args.seed, step=args.step)
-    return {"requirement": requirement, "fmu": problem.system.name, **result.as_dict()}
+                             seed=args.seed, step=args.step, cost=opts.get("cost", "robustness"),
+                             memory=opts.get("memory"), structure=opts.get("structure"))
+    return {"requirement": requirement, "fmu": problem.system.name, "method": opts.get("method", spec.method),
+            **result.as_dict()}
+
+
+def options_text(doc: dict[str, Any]) -> str:
+    """``search sa+gd: memory 0.05 s (samples 12.3-12.35 s), declared reads ...`` for the text output."""
+    opts = doc.get("options") or {}
+    parts = [f"search {doc['method']}"]
+    if opts.get("memory") is not None:
+        window = opts.get("window")
+        span = f" (input samples {window[0]:g} s to t* = {window[1]:g} s)" if window else ""
+        parts.append(f"memory {opts['memory']:g} s{span}")
+    else:
+        parts.append("no memory (the whole sweep)")
+    reads = opts.get("structure")
+    parts.append("declared reads " + ", ".join(f"{k} {'/'.join(v) if v is not None else 'all'}"
+                                               for k, v in reads.items()) if reads else "every discrete column")
+    return "; ".join(parts)
 
 
 def result_line(doc: dict[str, Any]) -> str:
@@ -33,7 +75,8 @@ def result_line(doc: dict[str, Any]) -> str:
     return (f"{doc['requirement']}: {doc['verdict']}\n"
             f"  mode {doc['mode']}, cost {doc['cost']}, {doc['variables']} variables; largest relative error "
             f"{doc['max_relative_error']:.3g}; cost in simulations: gradient {doc['gradient_simulations']:.4g}, "
-            f"central differences {doc['difference_simulations']}")
+            f"central differences {doc['difference_simulations']}\n"
+            f"  options checked: {options_text(doc)}")
 
 
 def cmd_gradcheck(args: argparse.Namespace) -> int:

@@ -15,12 +15,14 @@ scaled by the box widths (the directional derivatives ``g · d`` against the dif
 
 from __future__ import annotations
 
+import dataclasses
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from ..fmu.sampled import simulate_sampled
+from ..fmu.sampled import DiscreteStructure, simulate_sampled
 from ..signals import Candidate
 from ..stl import robustness
 from .adjoint import MODES, gradient
@@ -53,6 +55,8 @@ class GradcheckResult:
     threshold: float
     gradient: np.ndarray = field(repr=False)
     differences: np.ndarray = field(repr=False)
+    #: the search options checked: ``memory`` (s), ``structure`` (declared reads), ``window`` (t_lo, t*)
+    options: dict[str, Any] = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
@@ -72,14 +76,19 @@ class GradcheckResult:
                 "coordinates": self.coordinates, "variables": self.variables,
                 "gradient_simulations": self.gradient_simulations,
                 "difference_simulations": self.difference_simulations, "threshold": self.threshold,
-                "ok": self.ok, "verdict": self.verdict}
+                "options": dict(self.options), "ok": self.ok, "verdict": self.verdict}
 
 
 def verify_gradient(problem: Any, candidate: Candidate | None = None, *, mode: str, parameterization=None,
                     directions: int = 8, cost: str = "robustness", step: float | None = None, seed: int = 0,
-                    threshold: float | None = None) -> GradcheckResult:
+                    threshold: float | None = None, memory: float | None = None,
+                    structure: DiscreteStructure | None = None) -> GradcheckResult:
     """Check ``mode``'s gradient at ``candidate`` (default: the nominal one; in ``perturbation``
-    mode the family's nominal member) against central differences (see the module)."""
+    mode the family's nominal member) against central differences (see the module).
+
+    ``memory`` and ``structure`` are the search's sampled-mode options: the sweep truncated to
+    ``memory`` seconds before t* (then only the input samples in that window are checked: the
+    truncated gradient is the exact gradient restricted to them) and the declared reads."""
     step = STEPS.get(mode, DEFAULT_STEP) if step is None else float(step)
     if mode not in ALL_MODES:
         raise ValueError(f"gradient mode {mode!r}: expected one of {', '.join(ALL_MODES)}")
@@ -94,34 +103,42 @@ def verify_gradient(problem: Any, candidate: Candidate | None = None, *, mode: s
         rob = robustness(problem.requirement.formula, problem.simulate(cand))
         cost = effective_cost(rob, cost)
         pg = perturbation_gradient(problem, par, theta, rob, cost=cost)
-        g, z0, width, sims = pg.dtheta, theta, par.upper - par.lower, pg.simulations
+        g, z0, width, sims, window = pg.dtheta, theta, par.upper - par.lower, pg.simulations, None
         members = par.candidate
     else:
         cand = candidate if candidate is not None else problem.nominal()
-        g, rob, cost = adjoint_vector(problem, cand, mode, cost)
+        g, rob, cost, sims, window = adjoint_vector(problem, cand, mode, cost, memory=memory, structure=structure)
         nx = len(problem.initial.names)
         z0 = np.concatenate([cand.x0, cand.w.ravel()])
         width = np.concatenate([problem.initial.upper - problem.initial.lower,
                                 np.repeat(problem.inputs.upper - problem.inputs.lower, cand.w.shape[1])])
-        sims = 1.0
         shape = cand.w.shape
+        if window is not None:  # only the samples the truncated sweep reaches (and the start values)
+            inside = np.zeros(shape, dtype=bool)
+            inside[:, window[0]: window[1] + 1] = True
+            width = np.where(np.concatenate([np.ones(nx, dtype=bool), inside.ravel()]), width, 0.0)
 
         def members(z):
             return Candidate(z[:nx], z[nx:].reshape(shape))
     k = int(rob.critical_index)
-    width = np.maximum(np.asarray(width, dtype=float), 1e-12)
+    width = np.asarray(width, dtype=float)
     dirs, coords = direction_set(len(z0), width, directions, seed)
     ad, fd = [], []
+    started = time.perf_counter()
     for d in dirs:
         fp = fixed_cost(problem, members(z0 + step * d), rob, cost, k)
         fm = fixed_cost(problem, members(z0 - step * d), rob, cost, k)
         ad.append(float(g @ d))
         fd.append((fp - fm) / (2 * step))
+    if callable(sims):  # wall time of the linearizing run and its probes, in plain simulations
+        sims = sims((time.perf_counter() - started) / (2 * len(dirs)))
     a, f = np.array(ad), np.array(fd)
     cos = float(a @ f / (np.linalg.norm(a) * np.linalg.norm(f) + 1e-300))
     rel = float(np.max(np.abs(a - f)) / (np.max(np.abs(f)) + 1e-300))
     return GradcheckResult(mode, cost, cos, rel, len(dirs), coords, len(z0), float(sims), 2 * len(dirs),
-                           THRESHOLDS.get(mode, 0.999) if threshold is None else threshold, a, f)
+                           THRESHOLDS.get(mode, 0.999) if threshold is None else threshold, a, f,
+                           {"memory": memory, "structure": structure_dict(structure),
+                            "window": None if window is None else [float(problem.times[i]) for i in window]})
 
 
 def effective_cost(rob, cost: str) -> str:
@@ -130,29 +147,59 @@ def effective_cost(rob, cost: str) -> str:
     return "distance" if cost == "robustness" and "abs(" in text else cost
 
 
-def adjoint_vector(problem: Any, cand: Candidate, mode: str, cost: str):
-    """The adjoint gradient over ``(x0, w)`` flattened, the robustness, and the cost checked."""
+def adjoint_vector(problem: Any, cand: Candidate, mode: str, cost: str, *, memory: float | None = None,
+                   structure: DiscreteStructure | None = None):
+    """The adjoint gradient over ``(x0, w)`` flattened, the robustness, the cost checked, its cost
+    in simulations, and the sample window ``(lo, k*)`` a truncated sweep reaches (``None``: all).
+
+    In ``sampled`` mode the gradient is the search's (:meth:`SearchContext.gradient
+    <fmu_falsifier.search.base.SearchContext.gradient>`): a plain run for t*, then the probed run
+    up to t* only, probed back to t* − ``memory``; its cost is a function of the seconds of one
+    plain simulation (the probe runs by wall time), which the caller measures.
+    """
     inits = problem.initial.names
+    window = None
     if mode == "sampled":
-        tr = simulate_sampled(problem.system, dict(zip(problem.inputs.names, cand.w, strict=True)), problem.times,
-                              start=problem.start_values(cand), substeps=problem.options.substeps,
-                              initial_states=inits)
-        rob = robustness(problem.requirement.formula, tr)
+        rob = robustness(problem.requirement.formula, problem.simulate(cand))
         cost = effective_cost(rob, cost)
-        gr = sampled_gradient(tr, rob, cost=cost, initial_states=inits)
+        ks = int(rob.critical_index)
+        times = problem.times[: max(ks, 1) + 1]
+        lo = 0 if memory is None or inits else int(np.searchsorted(times, times[ks] - memory - 1e-12))
+        started = time.perf_counter()
+        tr = simulate_sampled(problem.system, dict(zip(problem.inputs.names, cand.w[:, : len(times)], strict=True)),
+                              times, start=problem.start_values(cand), substeps=problem.options.substeps,
+                              initial_states=inits, structure=structure, window=(lo, ks))
+        gr = sampled_gradient(tr, rob, cost=cost, initial_states=inits, memory=None if inits else memory)
+        seconds = time.perf_counter() - started
+
+        def sims(plain_seconds: float) -> float:
+            return seconds / max(plain_seconds, 1e-9)
+        if memory is not None and not inits:
+            window = (lo, ks)
     else:
         tr = problem.simulate(cand, linearize="stages" if mode == "discrete" else "grid")
         rob = robustness(problem.requirement.formula, tr)
         cost = effective_cost(rob, cost)
         gr = gradient(tr, rob, mode=mode, cost=cost, initial_states=inits)
+        sims = 1.0 + float(tr.info.get("event_resimulations", 0) or 0)
     dw = np.zeros_like(cand.w)
     dw[:, : gr.dw.shape[1]] = gr.dw
-    return np.concatenate([np.asarray(gr.dx0, dtype=float).reshape(-1), dw.ravel()]), rob, cost
+    return np.concatenate([np.asarray(gr.dx0, dtype=float).reshape(-1), dw.ravel()]), rob, cost, sims, window
+
+
+def structure_dict(structure: DiscreteStructure | None) -> dict[str, list[str] | None] | None:
+    """The declared reads as a plain document (``None``: every column probed)."""
+    if structure is None:
+        return None
+    return {k: None if v is None else list(v) for k, v in dataclasses.asdict(structure).items()}
 
 
 def direction_set(n: int, width: np.ndarray, k: int, seed: int) -> tuple[list[np.ndarray], bool]:
-    """Every coordinate (scaled by its width) when ``n <= k``, else ``k`` random ±width directions."""
-    if n <= k:
-        return [np.eye(n)[i] * width[i] for i in range(n)], True
+    """Every coordinate (scaled by its width) when at most ``k`` have a width, else ``k`` random
+    ±width directions; a coordinate of width 0 (outside a truncated sweep) is never moved."""
+    width = np.asarray(width, dtype=float)
+    live = np.flatnonzero(width > 0)
+    if len(live) <= k:
+        return [np.eye(n)[i] * width[i] for i in live], True
     rng = np.random.default_rng(seed)
     return [rng.choice([-1.0, 1.0], size=n) * width for _ in range(k)], False

@@ -4,15 +4,18 @@ of the real simulation, on every event FMU with inputs, w.r.t. the input samples
 from __future__ import annotations
 
 import dataclasses
+import warnings
 
 import numpy as np
 import pytest
 
-from fmu_falsifier.fmu import FmuSystem
+from fmu_falsifier.fmu import FmuSystem, event_probes
+from fmu_falsifier.gradients.adjoint import gradient
 from fmu_falsifier.gradients.check import check_gradient
 from fmu_falsifier.gradients.events import saltation, without_jumps
 from fmu_falsifier.problem import Candidate, Problem, Requirement
 from fmu_falsifier.signals import InitialSpace, InputRange, InputSpace
+from fmu_falsifier.stl import robustness
 
 # FMU: (requirement, (input, lo, hi, mid, amplitude), (searched start value, lo, hi, nominal), horizon)
 CASES = {
@@ -75,11 +78,31 @@ def test_bounce_saltation_matches_the_impact_law(fmu_path):
     assert Su.shape == (2, 1)
 
 
-def test_without_fmu_state_the_resets_are_not_probed_and_said_once(fmu_path):
+def test_without_fmu_state_the_resets_are_probed_by_resimulation_said_once(fmu_path):
+    """BouncingBallNoState (canGetAndSetFMUstate=false): each reset probe re-simulates up to the
+    bounce, so the gradient equals the one with FMU state and matches central differences."""
     problem, cand = problem_and_candidate(fmu_path, "BouncingBall")
-    system = problem.system
-    system.capabilities = dataclasses.replace(system.capabilities, fmu_state=False)
-    tr = problem.simulate(cand, linearize="stages")
-    notes = [n for n in tr.info["notes"] if "cannot save its state" in n]
-    assert len(notes) == 1
-    assert not any(j.probed for j in tr.info["jumps"] if j.kind == "state")
+    with_state = problem.simulate(cand, linearize="stages")
+    g_state = gradient(with_state, robustness(problem.requirement.formula, with_state), mode="discrete",
+                       cost="distance", initial_states=problem.initial.names)
+    blind = dataclasses.replace(problem, system=FmuSystem(fmu_path("BouncingBallNoState")))
+    assert not blind.system.capabilities.fmu_state
+    event_probes.WARNED.discard(blind.system.name)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        tr = blind.simulate(cand, linearize="stages")
+        blind.simulate(cand, linearize="stages")                    # said once per FMU
+    said = [w for w in caught if "re-simulating" in str(w.message)]
+    assert len(said) == 1 and "BouncingBallNoState" in str(said[0].message)
+    resets = [j for j in tr.info["jumps"] if j.kind == "state"]
+    assert len(resets) >= 2 and all(j.probed and j.resimulations > 0 for j in resets)
+    assert not [n for n in tr.info["notes"] if "cannot save its state" in n]
+    for a, b in zip(resets, (j for j in with_state.info["jumps"] if j.kind == "state"), strict=True):
+        np.testing.assert_allclose(a.H_x, b.H_x, atol=1e-6)
+    g = gradient(tr, robustness(blind.requirement.formula, tr), mode="discrete", cost="distance",
+                 initial_states=blind.initial.names)
+    scale = max(np.max(np.abs(g_state.dw)), abs(float(g_state.dx0[0])))
+    np.testing.assert_allclose(g.dw, g_state.dw, atol=1e-6 * scale)
+    np.testing.assert_allclose(g.dx0, g_state.dx0, atol=1e-6 * scale)
+    r = check_gradient(blind, cand, mode="discrete", cost="distance", samples=12)
+    assert r.cosine >= 0.999, r.cosine

@@ -81,3 +81,19 @@ def test_gradcheck_uses_the_searchs_truncated_sampled_gradient(shipped_fmus):
     assert 0 < check["gradient_simulations"] < 5
     text = cli("gradcheck", "specs/maglev_arch1.toml", "--requirement", "beta_003")
     assert text.returncode == 0 and "options checked: search sa+gd; memory 0.05 s" in text.stdout
+
+
+def test_gradcheck_ok_on_a_bouncing_ball_without_fmu_state(fmu_path, tmp_path):
+    """No FMU state: the resets at the bounces are probed by re-simulation (said once), the check
+    passes, and those re-simulations are in the gradient's cost."""
+    text = (ROOT / "specs/bouncing_ball.toml").read_text()
+    spec = tmp_path / "ball_nostate.toml"
+    spec.write_text(text.replace('fmu = "../fmus/build/BouncingBall.fmu"',
+                                 f'fmu = "{fmu_path("BouncingBallNoState").as_posix()}"'))
+    proc = cli("gradcheck", spec, "--json", "--directions", "6")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    (check,) = json.loads(proc.stdout)["checks"]
+    assert check["fmu"] == "BouncingBallNoState" and check["mode"] == "discrete" and check["ok"]
+    assert check["cosine"] >= 0.999
+    assert check["gradient_simulations"] > 2           # 1 linearizing run + the re-simulations
+    assert proc.stderr.count("probed by re-simulating") == 1

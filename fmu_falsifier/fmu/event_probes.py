@@ -10,7 +10,12 @@ needs
 * the vector fields ``f⁻ = f(x⁻)`` and ``f⁺ = f(x⁺)`` before and after the event iteration;
 * the reset Jacobians ``∂h/∂x⁻``, ``∂h/∂u`` of ``x⁺ = h(x⁻, u)``, only where the event changed
   the continuous states: the FMU state is saved (``fmi2GetFMUstate``), each probe restores
-  it, perturbs ``x⁻`` (or ``u``), runs the event iteration and reads ``x⁺``.
+  it, perturbs ``x⁻`` (or ``u``), runs the event iteration and reads ``x⁺``. Without FMU state
+  (``canGetAndSetFMUstate=false``) each probe is a re-simulation instead
+  (:func:`resimulate_resets`, after the run, said once per FMU): reset and re-initialize, simulate
+  to the event (the same discrete states), set the perturbed ``x⁻`` with
+  ``fmi2SetContinuousStates`` (allowed in continuous-time mode), enter event mode, run the event
+  iteration, read ``x⁺``.
 
 A reset only fires on the crossed side of the surface g = 0, so a plain central difference
 across it would mix "bounced" with "not bounced". The probes therefore move *along* the
@@ -20,16 +25,22 @@ surface (second-order forward difference). Together: ``H_x = H_x P + (H_x f⁻) 
 An input probe moves ``u`` with the compensating ``x`` shift that keeps g fixed.
 
 Cost per event: 2 evaluations of the indicators per state, input and time (cheap calls), and,
-where the states jump, 2·nx + 2 + 2·nu event iterations.
+where the states jump, 2·nx + 2 + 2·nu event iterations (without FMU state: as many
+re-simulations up to the event, counted in ``EventJump.resimulations``).
 """
 
 from __future__ import annotations
 
 import ctypes
+import dataclasses
+import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
+from ..errors import FmuError
 from . import events
 
 PROBE_STEP = 1e-6     # relative perturbation of states, inputs and time for every probe
@@ -43,7 +54,8 @@ class EventJump:
     ``indicator`` is the crossed indicator (``None`` for time and step events, whose time does
     not depend on the states); ``g_x``/``g_u``/``g_t`` its derivatives (``None`` then too).
     ``H_x``/``H_u`` the reset Jacobians (identity and zero when the states did not jump);
-    ``probed`` says whether they were measured (``False`` without FMU state: taken as identity).
+    ``probed`` says whether they were measured (``False`` until :func:`resimulate_resets` has
+    measured them for an FMU without FMU state); ``resimulations`` how many re-simulations that took.
     ``interval`` is the grid interval the event lies in; ``at_grid`` whether it is at its start.
     """
 
@@ -63,6 +75,8 @@ class EventJump:
     H_x: np.ndarray
     H_u: np.ndarray
     probed: bool
+    resimulations: int = 0
+    ref_sign: float = 0.0     # sign of the crossed indicator before the event (which side it came from)
 
 
 @dataclass
@@ -171,7 +185,7 @@ def after_event(loop, pre: PreEvent, x_plus: np.ndarray, states_changed: bool, i
     if states_changed and pre.saved is not None:
         after = inst.fmu.getFMUstate()
         try:
-            H_x, H_u = _reset_jacobians(loop, pre)
+            H_x, H_u = reset_jacobians(pre, saved_state_reset(loop, pre), x_plus)
             probed = True
         finally:
             inst.fmu.setFMUstate(after)
@@ -182,7 +196,8 @@ def after_event(loop, pre: PreEvent, x_plus: np.ndarray, states_changed: bool, i
     f_plus = loop.rhs(pre.time, x_plus)
     _set(loop, pre.time, x_plus)
     return EventJump(pre.time, kind, interval, at_grid, pre.x_minus, np.array(x_plus, dtype=float), pre.u,
-                     pre.f_minus, f_plus, pre.indicator, pre.g_x, pre.g_u, pre.g_t, H_x, H_u, probed)
+                     pre.f_minus, f_plus, pre.indicator, pre.g_x, pre.g_u, pre.g_t, H_x, H_u, probed,
+                     ref_sign=pre.ref_sign)
 
 
 def discard(loop, pre: PreEvent) -> None:
@@ -191,17 +206,32 @@ def discard(loop, pre: PreEvent) -> None:
         loop.inst.fmu.freeFMUstate(pre.saved)
 
 
-def _reset_jacobians(loop, pre: PreEvent) -> tuple[np.ndarray, np.ndarray]:
-    """∂h/∂x⁻ and ∂h/∂u by probes that stay on the crossed side of the surface (module docstring)."""
-    x, u, f = pre.x_minus, pre.u, pre.f_minus
-    nx, nu = len(x), len(u)
+def saved_state_reset(loop, pre: PreEvent) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """x⁺ = h(x⁻, u) for a perturbed (x⁻, u): restore the saved FMU state, set them, iterate."""
 
     def reset(xp: np.ndarray, up: np.ndarray) -> np.ndarray:
         loop.inst.fmu.setFMUstate(pre.saved)
-        loop.set_inputs(up)
-        _set(loop, pre.time, xp)
-        hook = loop.set_discrete_inputs if loop.discrete_inputs else None
-        return events.event_mode(loop.inst, loop.buf, loop.sys.name, xp, hook).x
+        return event_iteration_at(loop, pre.time, xp, up)
+    return reset
+
+
+def event_iteration_at(loop, t: float, xp: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """From continuous-time mode at ``t``: set ``up`` and ``xp``, run the event iteration, return x⁺."""
+    loop.set_inputs(up)
+    _set(loop, t, xp)
+    hook = loop.set_discrete_inputs if loop.discrete_inputs else None
+    return events.event_mode(loop.inst, loop.buf, loop.sys.name, xp, hook).x
+
+
+def reset_jacobians(pre: Any, reset: Callable[[np.ndarray, np.ndarray], np.ndarray],
+                    x_plus: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """∂h/∂x⁻ and ∂h/∂u by probes that stay on the crossed side of the surface (module docstring).
+
+    ``reset(x⁻, u)`` evaluates the reset once (FMU state restored, or a re-simulation); ``x_plus``
+    is the real event iteration's result at the unperturbed point (no probe needed for it).
+    ``pre`` is a :class:`PreEvent` or an :class:`EventJump` (the same fields)."""
+    x, u, f = pre.x_minus, pre.u, pre.f_minus
+    nx, nu = len(x), len(u)
 
     scale = np.maximum(1.0, np.abs(x))
     gf = float(pre.g_x @ f) if pre.g_x is not None else 0.0
@@ -219,7 +249,7 @@ def _reset_jacobians(loop, pre: PreEvent) -> tuple[np.ndarray, np.ndarray]:
         # along f⁻, only further past the surface: sign so that g moves away from its old side
         sigma = 1.0 if -pre.ref_sign * gf >= 0 else -1.0
         s = PROBE_STEP * float(np.max(scale)) / max(float(np.linalg.norm(f)), 1e-300)
-        h0, h1, h2 = reset(x, u), reset(x + sigma * s * f, u), reset(x + 2 * sigma * s * f, u)
+        h0, h1, h2 = np.asarray(x_plus, dtype=float), reset(x + sigma * s * f, u), reset(x + 2 * sigma * s * f, u)
         Hf = sigma * (-3 * h0 + 4 * h1 - h2) / (2 * s)
         # HP is H_x P; H_x = H_x P + (H_x f⁻) g_x/(g_x f⁻)
         H_x = HP + np.outer(Hf, normal)
@@ -241,3 +271,76 @@ def _set(loop, t: float, x: np.ndarray) -> None:
     if buf.nx:
         buf.x_np[:] = x
         inst.call("fmi2SetContinuousStates", buf.x, buf.nx)
+
+
+#: FMUs already told that their resets are probed by re-simulation (one warning per FMU)
+WARNED: set[str] = set()
+
+
+class ResetReached(Exception):
+    """Raised inside a re-simulation at the probed event, carrying the perturbed x⁺."""
+
+    def __init__(self, x_plus: np.ndarray) -> None:
+        super().__init__("reset probed")
+        self.x_plus = x_plus
+
+
+class ResetProbeLoop:
+    """Mixin for the harness's ME loop: a plain run that stops at its ``target``-th event (counted
+    from 0, as the trace's jumps are) and evaluates the reset there at a perturbed (x⁻, u)."""
+
+    target: int = 0
+    expected_time: float = 0.0
+    perturbed: tuple[np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(0))
+    seen: int = 0
+
+    def _handle_event(self, t, x, res, stages, k, cvode):
+        if self.seen == self.target:
+            if t != self.expected_time:
+                raise FmuError(f"the re-simulation that probes the reset found its event at t={t!r}, the "
+                               f"run at t={self.expected_time!r} (the FMU is not deterministic)",
+                               fmu=self.sys.name, time=t)
+            raise ResetReached(event_iteration_at(self, t, *self.perturbed))
+        self.seen += 1
+        return super()._handle_event(t, x, res, stages, k, cvode)
+
+
+def resimulate_resets(system: Any, req: Any, jumps: list[EventJump], restart: Callable[[], tuple],
+                      loop_class: type, buf: Any) -> int:
+    """Measure the reset Jacobians of ``jumps`` left unprobed (no FMU state) by re-simulation.
+
+    ``restart()`` resets and re-initializes the instance (returns ``x0`` and the next time
+    event); ``loop_class`` is the harness's ME loop, run plainly on ``req`` (without its
+    linearization) up to each probed event. Fills ``H_x``, ``H_u``, ``probed`` and
+    ``resimulations`` of each such jump; returns the number of re-simulations.
+    """
+    todo = [(i, j) for i, j in enumerate(jumps) if not j.probed]
+    if not todo:
+        return 0
+    if system.name not in WARNED:
+        WARNED.add(system.name)
+        warnings.warn(f"{system.name}: the FMU cannot get and set its FMU state, so the reset Jacobians at "
+                      "events are probed by re-simulating up to each event", RuntimeWarning, stacklevel=3)
+    plain = dataclasses.replace(req, jac_at=None, jac_stages=False, storage="dense", grid_storage="dense",
+                                segment=0, checkpoint_every=0)
+    loop_type = type("ResetProbing" + loop_class.__name__, (ResetProbeLoop, loop_class), {})
+    total = 0
+    for index, jump in todo:
+        count = [0]
+
+        def reset(xp: np.ndarray, up: np.ndarray, index=index, jump=jump, count=count) -> np.ndarray:
+            x0, next_event = restart()
+            loop = loop_type(system, system.instance, buf)
+            loop.target, loop.expected_time, loop.perturbed = index, jump.time, (xp, up)
+            count[0] += 1
+            try:
+                loop.run(plain, x0, next_event)
+            except ResetReached as reached:
+                return np.array(reached.x_plus, dtype=float)
+            raise FmuError(f"the re-simulation that probes the reset at t={jump.time:.9g} ended before the event "
+                           "(the FMU is not deterministic)", fmu=system.name)
+
+        jump.H_x, jump.H_u = reset_jacobians(jump, reset, jump.x_plus)
+        jump.probed, jump.resimulations = True, count[0]
+        total += count[0]
+    return total

@@ -21,7 +21,7 @@ import numpy as np
 from ..errors import FmuError, SignalError
 from ..names import did_you_mean
 from ..trace import Trace
-from . import events, jacobian, jacobian_storage
+from . import event_probes, events, jacobian, jacobian_storage
 from .archive import open_archive
 from .cosim import run_cs
 from .instance import Buffers, Instance, TypedRefs
@@ -338,6 +338,11 @@ class FmuSystem(VariableNames):
             res = run_cs(self, inst, self._buf, req, self._cs_state_vr())
         else:
             res = MeLoop(self, inst, self._buf).run(req, x0, next_event)
+            if res.jumps and not self.capabilities.fmu_state:  # reset Jacobians by re-simulation (issue 14)
+                event_probes.resimulate_resets(
+                    self, req, res.jumps, lambda: self.initialize(float(times[0]), float(times[-1]), start, w[:, 0],
+                                                                  rtol if solver == "cvode" else None),
+                    MeLoop, self._buf)
             if res.stages is not None and req.storage == "recompute" and (res.checkpoints or not res.events):
                 inner = "sparse" if req.pattern is not None else "dense"
                 res.stages.segment = req.segment

@@ -181,7 +181,8 @@ def adjoint_vector(problem: Any, cand: Candidate, mode: str, cost: str, *, memor
         rob = robustness(problem.requirement.formula, tr)
         cost = effective_cost(rob, cost)
         gr = gradient(tr, rob, mode=mode, cost=cost, initial_states=inits)
-        sims = 1.0 + float(tr.info.get("event_resimulations", 0) or 0)
+        # without FMU state, each reset probe at an event is a re-simulation up to it
+        sims = 1.0 + float(sum(getattr(j, "resimulations", 0) for j in tr.info.get("jumps") or ()))
     dw = np.zeros_like(cand.w)
     dw[:, : gr.dw.shape[1]] = gr.dw
     return np.concatenate([np.asarray(gr.dx0, dtype=float).reshape(-1), dw.ravel()]), rob, cost, sims, window

@@ -26,7 +26,6 @@ starts, so projects that have this package installed but collect no spec do not 
 
 from __future__ import annotations
 
-import argparse
 import glob
 import re
 from collections.abc import Iterator
@@ -35,6 +34,7 @@ from typing import TYPE_CHECKING, Any
 
 import pytest
 
+from .argtypes import positive_int, seed
 from .errors import FalsifierError
 
 if TYPE_CHECKING:
@@ -54,33 +54,11 @@ _SPEC_PATHS = pytest.StashKey[frozenset]()
 # Options and configuration
 # ---------------------------------------------------------------------------------------------------------
 
-def positive_int(text: str) -> int:
-    """An argparse type: a whole number >= 1."""
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive whole number, got {text!r}")
-    return v
-
-
-def seed_int(text: str) -> int:
-    """An argparse type: a whole number >= 0."""
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative whole number, got {text!r}")
-    return v
-
-
 def pytest_addoption(parser: pytest.Parser) -> None:
     group = parser.getgroup("fmu-falsify", "falsification of requirements in spec files (fmu-falsifier)")
     group.addoption("--falsify-budget", type=positive_int, metavar="N", default=None,
                     help="max simulations per requirement (overrides each spec's [budget] max_simulations)")
-    group.addoption("--falsify-seed", type=seed_int, metavar="N", default=None,
+    group.addoption("--falsify-seed", type=seed, metavar="N", default=None,
                     help="search seed for every requirement (overrides each spec's seed)")
     group.addoption("--falsify-out", metavar="DIR", default=None,
                     help="write result.json, the counterexample CSV and plots under DIR/<spec>/<requirement> "

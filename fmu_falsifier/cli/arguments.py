@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ..argtypes import positive_float, positive_int, seed
 from ..errors import SignalError
 from ..names import did_you_mean
 from ..trace import read_csv
@@ -19,37 +20,7 @@ if TYPE_CHECKING:
     from ..fmu import FmuSystem
 
 
-# -- argparse types ------------------------------------------------------------------------------
-
-def positive_float(s: str) -> float:
-    try:
-        v = float(s)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {s!r}") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {s!r}")
-    return v
-
-
-def positive_int(s: str) -> int:
-    try:
-        v = int(s)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {s!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive whole number, got {s!r}")
-    return v
-
-
-def seed(s: str) -> int:
-    try:
-        v = int(s)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {s!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative whole number, got {s!r}")
-    return v
-
+# -- argparse types: fmu_falsifier.argtypes (shared with the pytest plugin) ---------------------------
 
 # -- option groups -------------------------------------------------------------------------------
 

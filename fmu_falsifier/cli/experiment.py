@@ -9,7 +9,8 @@ from typing import Any
 
 from ..names import did_you_mean
 from ..report import safe_name
-from .arguments import add_search_options, positive_int
+from ..argtypes import positive_int
+from .arguments import add_search_options
 from .output import EXIT_OK, PROG, UsageError, interactive, note, print_json, stdout
 from .run_commands import load
 

@@ -294,30 +294,7 @@ class IsolatedSystem(VariableNames):
         self.state_scale = info["state_scale"]
         self.input_scale = info["input_scale"]
 
-    # -- names (served locally) ---------------------------------------------------------------------
-    @property
-    def input_names(self) -> tuple[str, ...]:
-        return self.structure.inputs
-
-    @property
-    def output_names(self) -> tuple[str, ...]:
-        return self.structure.outputs
-
-    @property
-    def state_names(self) -> tuple[str, ...]:
-        return self.structure.states
-
-    @property
-    def parameter_names(self) -> tuple[str, ...]:
-        return self.structure.parameters
-
-    @property
-    def variable_names(self) -> tuple[str, ...]:
-        return tuple(self.variables)
-
-    def start_value(self, name: str) -> float | None:
-        return self.variables[name].start
-
+    # names: VariableNames (served locally from the worker's snapshot: structure, variables)
     @property
     def pid(self) -> int | None:
         """The current worker's process id (``None`` after :meth:`close`)."""

@@ -7,9 +7,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from ..argtypes import positive_int
 from ..names import did_you_mean
 from ..report import safe_name
-from ..argtypes import positive_int
 from .arguments import add_search_options
 from .output import EXIT_OK, PROG, UsageError, interactive, note, print_json, stdout
 from .run_commands import load

@@ -57,25 +57,22 @@ def discrete_backward(trace: Trace, lam: np.ndarray, dw: np.ndarray, ks: int) ->
 
 def dense_backward(st: Any, lam: np.ndarray, dw: np.ndarray, lo: int, hi: int, offset: int) -> np.ndarray:
     """The reverse sweep over steps ``hi-1..lo`` of the dense ``st``, into ``dw[:, offset + k]``
-    (matrix–vector products: a replayed segment of a large model never forms nx × nx products).
-    Intervals with located events take their own chain and the jumps (:mod:`.events`)."""
+    (matrix–vector products: a replayed segment of a large model never forms nx × nx products)."""
     nx = lam.shape[0]
-    for k in range(hi - 1, lo - 1, -1):
-        lam, done = _event_interval(st, lam, dw, k, offset)
-        if done:
-            continue
-        h = float(st.h[k])
-        for s in range(st.substeps - 1, -1, -1):
-            J = st.jac[k, s]
-            lam, gu = rk4_step_vjp(lambda i, c, J=J: c @ J[i, :nx], h, lam, nx)
-            dw[:, offset + k] += gu
-    return lam
+    return _sweep(st, lam, dw, lo, hi, offset, lambda J: (lambda i, c: c @ J[i, :nx]))
 
 
 def sparse_backward(st: Any, lam: np.ndarray, dw: np.ndarray, lo: int, hi: int, offset: int) -> np.ndarray:
-    """The sweep over steps ``hi-1..lo`` of the compressed ``st``, into ``dw[:, offset + k]``; intervals
-    with located events as in :func:`dense_backward`."""
+    """The same sweep over the compressed ``st`` (the colouring's nonzeros, ``st.pattern``)."""
     vjp = st.pattern.vjp
+    return _sweep(st, lam, dw, lo, hi, offset, lambda V: (lambda i, c: vjp(V[i], c)))
+
+
+def _sweep(st: Any, lam: np.ndarray, dw: np.ndarray, lo: int, hi: int, offset: int,
+           stage_vjp: Any) -> np.ndarray:
+    """Steps ``hi-1..lo`` backward; ``stage_vjp(stored)`` gives ``(i, c) -> [A_i, B_i]ᵀ c`` for one
+    substep's stored stage Jacobians. Intervals with located events take their own chain and the
+    jumps (:mod:`.events`)."""
     nx = lam.shape[0]
     for k in range(hi - 1, lo - 1, -1):
         lam, done = _event_interval(st, lam, dw, k, offset)
@@ -83,8 +80,7 @@ def sparse_backward(st: Any, lam: np.ndarray, dw: np.ndarray, lo: int, hi: int, 
             continue
         h = float(st.h[k])
         for s in range(st.substeps - 1, -1, -1):
-            V = st.jac[k, s]
-            lam, gu = rk4_step_vjp(lambda i, c, V=V: vjp(V[i], c), h, lam, nx)
+            lam, gu = rk4_step_vjp(stage_vjp(st.jac[k, s]), h, lam, nx)
             dw[:, offset + k] += gu
     return lam
 

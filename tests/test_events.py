@@ -154,6 +154,7 @@ def _window(times: np.ndarray, inside: float, outside: float, a: float = 1.0, b:
 # keep step-event switching points off the grid (a tie there is decided by round-off).
 EVENT_FMUS: dict[str, tuple[dict, dict]] = {
     "BouncingBall": ({}, {"pushed": lambda t: {"F": push(t)}}),
+    "BouncingBallNoState": ({}, {"pushed": lambda t: {"F": push(t)}}),   # same equations, no FMU state
     "Thermostat": ({}, {"warm spell": lambda t: {"T_amb": _window(t, 25.0, 10.0)}}),
     "Quantizer": ({}, {"steps": lambda t: {"u": _window(t, 1.3, 0.0) - 0.7 * (t >= 3.0)}}),
     "Terminator": ({}, {"flood": lambda t: {"q_in": _window(t, 1.8, 1.0)}}),
@@ -166,10 +167,7 @@ CASES = [(name, case) for name, (_, cases) in EVENT_FMUS.items() for case in ["d
 
 
 def _built(fmu_path, name: str):
-    try:
-        return fmu_path(name)
-    except FileNotFoundError:
-        pytest.skip(f"{name} is not among the FMUs fmus/build.py builds (branch h-fmus not merged)")
+    return fmu_path(name)   # every FMU named here is built by fmus/build.py: a missing one fails
 
 
 def test_every_event_fmu_we_build_is_compared_with_fmpy(fmu_dir):

@@ -13,6 +13,7 @@ inputs that may be set in continuous-time mode (Real, continuous), the other col
 from __future__ import annotations
 
 import ctypes
+from collections.abc import Callable
 
 import numpy as np
 
@@ -168,6 +169,7 @@ class SparsePattern:
         self.x_entries, self.x_rows, self.x_cols = state, self.rows[state], self.cols[state]
         self._transposed = None   # [A, B]ᵀ as CSR, built on the first vjp
         self._gather = state
+        self._product = None      # vjp_data() of every row, for vjp
 
     @classmethod
     def from_coloring(cls, coloring: Coloring, nx: int) -> SparsePattern:
@@ -191,11 +193,11 @@ class SparsePattern:
         out[self.rows, self.cols] = values
         return out
 
-    def vjp(self, values: np.ndarray, c: np.ndarray) -> np.ndarray:
-        """``[A, B]ᵀ c`` (length nx + nu) for the state-derivative cotangent ``c``.
+    def transposed(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(indptr, indices, gather)``: the CSR structure of ``[A, B]ᵀ`` (nx + nu rows, nx columns).
 
-        One CSR matrix of ``[A, B]ᵀ`` is built once per pattern; each call only refills its data
-        from ``values`` (about twice as fast as a weighted ``bincount``)."""
+        Its data for a values vector ``v`` is ``v[gather]`` (for a batch of Jacobians ``V[:, gather]``,
+        one fancy index for all of them); built once per pattern."""
         if self._transposed is None:
             import scipy.sparse
 
@@ -204,12 +206,41 @@ class SparsePattern:
             self._gather = self.x_entries[(M.data - 1).astype(int)]
             self._transposed = M
         M = self._transposed
-        M.data[:] = values[self._gather]
+        return M.indptr, M.indices, self._gather
+
+    def vjp_data(self, rows: int | None = None) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+        """``product(data, c)``: the first ``rows`` entries (default all nx + nu) of ``[A, B]ᵀ c``, with
+        the CSR data ``data = values[gather]`` of :meth:`transposed` already gathered (``rows = nx``:
+        ``Aᵀc`` only); ``data`` and ``c`` contiguous float vectors. A closure, for the backward passes'
+        hot loops: no lookups per call beyond the kernel's own."""
+        indptr, indices, _ = self.transposed()
+        n = self.shape[1] if rows is None else int(rows)
+        nx = self.nx
         if csr_matvec is None:
-            return M @ c
-        out = np.zeros(self.shape[1])
-        csr_matvec(self.shape[1], self.nx, M.indptr, M.indices, M.data, np.ascontiguousarray(c, float), out)
-        return out
+            import scipy.sparse
+
+            def product(data: np.ndarray, c: np.ndarray) -> np.ndarray:
+                M = scipy.sparse.csr_matrix((data[: indptr[n]], indices[: indptr[n]], indptr[: n + 1]),
+                                            shape=(n, nx))
+                return M @ c
+            return product
+        zeros = np.zeros
+
+        def product(data: np.ndarray, c: np.ndarray) -> np.ndarray:
+            out = zeros(n)
+            csr_matvec(n, nx, indptr, indices, data, c, out)
+            return out
+        return product
+
+    def vjp(self, values: np.ndarray, c: np.ndarray) -> np.ndarray:
+        """``[A, B]ᵀ c`` (length nx + nu) for the state-derivative cotangent ``c``.
+
+        One CSR matrix of ``[A, B]ᵀ`` is built once per pattern; each call only gathers its data
+        from ``values`` (about twice as fast as a weighted ``bincount``)."""
+        _, _, gather = self.transposed()
+        if self._product is None:
+            self._product = self.vjp_data()
+        return self._product(values[gather], np.ascontiguousarray(c, float))
 
 
 def directional_values(inst, buf, coloring: Coloring, pattern: SparsePattern) -> np.ndarray:

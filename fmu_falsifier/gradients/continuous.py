@@ -64,35 +64,87 @@ def interpolated_jacobians(t: np.ndarray, jac: dict[int, np.ndarray], ks: int) -
     return (1 - alpha) * S[pos] + alpha * S[pos + 1]
 
 
+#: grid points whose interpolated Jacobians are gathered at once (2 MB for 1,000 states, 4,000 nonzeros: in cache)
+CHUNK = 64
+
+
 def sparse_continuous_backward(trace: Trace, jac: Any, lam: np.ndarray, dw: np.ndarray, ks: int,
                                nx: int) -> np.ndarray:
     """:func:`continuous_backward` on compressed grid Jacobians (``jac.pattern``, ``jac.values``):
-    the same RK4 on λ̇ = −A(t)ᵀλ and trapezoid for ∫Bᵀλ, by vector–Jacobian products."""
+    the same RK4 on λ̇ = −A(t)ᵀλ and trapezoid for ∫Bᵀλ, by vector–Jacobian products.
+
+    The Jacobians of ``CHUNK`` grid points at a time are interpolated and gathered into the CSR data
+    of ``[A, B]ᵀ`` in a few array operations (:func:`gathered_values`), so each interval is only its
+    four products (three of them ``Aᵀc`` only); the product ``[A, B]ᵀλ_k`` at the start of an interval
+    serves both its trapezoid and the first RK4 stage of the interval before."""
     if ks == 0:
         return lam
-    vjp = jac.pattern.vjp
+    pattern = jac.pattern
+    full, a_only = pattern.vjp_data(), pattern.vjp_data(nx)
+    gather = pattern.transposed()[2]
     values = interpolated_values(trace.times, jac.values, ks)
     h_all = np.diff(trace.times[: ks + 1])
+    hs, halves, sixths = h_all.tolist(), (0.5 * h_all).tolist(), (h_all / 6.0).tolist()
     jumps = jumps_by_interval(trace.info)
-    V1 = values(ks)
-    for k in range(ks - 1, -1, -1):
-        h = float(h_all[k])
-        V0 = values(k)
-        if k in jumps:   # events in interval k (or at grid point k+1): dense for this interval only
-            lam = continuous_interval(jac.pattern.dense(V0), jac.pattern.dense(V1), trace.times[k],
-                                      trace.times[k + 1], jumps[k], lam, dw, k, nx)
-            V1 = V0
-            continue
-        Vm = 0.5 * (V0 + V1)
-        g1 = vjp(V1, lam)
-        K1 = g1[:nx]
-        K2 = vjp(Vm, lam + 0.5 * h * K1)[:nx]
-        K3 = vjp(Vm, lam + 0.5 * h * K2)[:nx]
-        K4 = vjp(V0, lam + h * K3)[:nx]
-        lam_k = lam + (h / 6.0) * (K1 + 2 * K2 + 2 * K3 + K4)
-        dw[:, k] += 0.5 * h * (g1[nx:] + vjp(V0, lam_k)[nx:])
-        lam, V1 = lam_k, V0
+    ends = np.zeros((ks, pattern.shape[1] - nx))   # Bᵀλ at each interval's end and start: the trapezoid,
+    starts = np.zeros_like(ends)                   # summed after the loop (zero for intervals with events)
+    lam = np.ascontiguousarray(lam, float)
+    g1 = None                       # [A, B]ᵀλ at the end of the interval, from the one after it
+    top = ks
+    while top > 0:
+        lo = max(0, top - CHUNK)
+        D = gathered_values(trace.times, jac.values, lo, top, gather)
+        Dm = 0.5 * (D[:-1] + D[1:])
+        for k in range(top - 1, lo - 1, -1):
+            if k in jumps:   # events in interval k (or at grid point k+1): dense for this interval only
+                lam = continuous_interval(pattern.dense(values(k)), pattern.dense(values(k + 1)), trace.times[k],
+                                          trace.times[k + 1], jumps[k], lam, dw, k, nx)
+                lam = np.ascontiguousarray(lam, float)
+                g1 = None
+                continue
+            i = k - lo
+            h, h2 = hs[k], halves[k]
+            d0, dm = D[i], Dm[i]
+            if g1 is None:
+                g1 = full(D[i + 1], lam)
+            K1 = g1[:nx]
+            K2 = a_only(dm, lam + h2 * K1)
+            K3 = a_only(dm, lam + h2 * K2)
+            K4 = a_only(d0, lam + h * K3)
+            lam = lam + sixths[k] * (K1 + 2 * K2 + 2 * K3 + K4)
+            g0 = full(d0, lam)
+            ends[k], starts[k] = g1[nx:], g0[nx:]
+            g1 = g0
+        top = lo
+    dw[:, :ks] += (0.5 * h_all[:, None] * (ends + starts)).T
     return continuous_jump(jumps.get(-1, []), lam, dw, -1)
+
+
+def gathered_values(t: np.ndarray, values: dict[int, np.ndarray], lo: int, hi: int,
+                    gather: np.ndarray) -> np.ndarray:
+    """``(hi - lo + 1, len(gather))``: eq. (AB)'s Jacobians at grid points ``lo..hi``, each as
+    ``v[gather]`` (the CSR data of :meth:`~fmu_falsifier.fmu.jacobian.SparsePattern.transposed`).
+
+    The same numbers as :func:`interpolated_values` (a sample's own values where there is one),
+    computed for the whole block: only the samples the block needs are gathered."""
+    samples = np.array(sorted(values), dtype=int)
+    ts = t[samples]
+    kk = np.arange(lo, hi + 1)
+    out = np.empty((len(kk), len(gather)))
+    if all(int(k) in values for k in kk):        # Jacobians at every grid point: gather only
+        for r, k in enumerate(kk.tolist()):
+            np.take(values[k], gather, out=out[r])
+        return out
+    pos = np.clip(np.searchsorted(ts, t[kk], side="right") - 1, 0, max(len(ts) - 2, 0))
+    first, last = int(pos[0]), int(min(pos[-1] + 1, len(samples) - 1))
+    S = np.stack([values[int(k)][gather] for k in samples[first: last + 1]])
+    own = np.isin(kk, samples[first: last + 1])
+    out[own] = S[np.searchsorted(samples[first: last + 1], kk[own])]
+    mid = ~own
+    p = pos[mid]
+    alpha = ((t[kk[mid]] - ts[p]) / (ts[p + 1] - ts[p]))[:, None]
+    out[mid] = (1 - alpha) * S[p - first] + alpha * S[p + 1 - first]
+    return out
 
 
 def interpolated_values(t: np.ndarray, values: dict[int, np.ndarray], ks: int):

@@ -64,8 +64,8 @@ def interpolated_jacobians(t: np.ndarray, jac: dict[int, np.ndarray], ks: int) -
     return (1 - alpha) * S[pos] + alpha * S[pos + 1]
 
 
-#: grid points whose interpolated Jacobians are gathered at once (2 MB for 1,000 states, 4,000 nonzeros: in cache)
-CHUNK = 64
+#: grid points whose interpolated Jacobians are gathered at once (1 MB for 1,000 states, 4,000 nonzeros: in cache)
+CHUNK = 32
 
 
 def sparse_continuous_backward(trace: Trace, jac: Any, lam: np.ndarray, dw: np.ndarray, ks: int,
@@ -125,25 +125,26 @@ def gathered_values(t: np.ndarray, values: dict[int, np.ndarray], lo: int, hi: i
     """``(hi - lo + 1, len(gather))``: eq. (AB)'s Jacobians at grid points ``lo..hi``, each as
     ``v[gather]`` (the CSR data of :meth:`~fmu_falsifier.fmu.jacobian.SparsePattern.transposed`).
 
-    The same numbers as :func:`interpolated_values` (a sample's own values where there is one),
-    computed for the whole block: only the samples the block needs are gathered."""
+    A sample's own values where there is one; between samples S_p + α (S_{p+1} − S_p), the
+    difference taken once per pair of samples: :func:`interpolated_values` to round-off, in two
+    passes over each row (the block stays in cache; the pass is memory-bound)."""
     samples = np.array(sorted(values), dtype=int)
     ts = t[samples]
     kk = np.arange(lo, hi + 1)
     out = np.empty((len(kk), len(gather)))
-    if all(int(k) in values for k in kk):        # Jacobians at every grid point: gather only
-        for r, k in enumerate(kk.tolist()):
-            np.take(values[k], gather, out=out[r])
-        return out
-    pos = np.clip(np.searchsorted(ts, t[kk], side="right") - 1, 0, max(len(ts) - 2, 0))
+    pos = np.clip(np.searchsorted(ts, t[kk], side="right") - 1, 0, len(ts) - 1)
     first, last = int(pos[0]), int(min(pos[-1] + 1, len(samples) - 1))
-    S = np.stack([values[int(k)][gather] for k in samples[first: last + 1]])
-    own = np.isin(kk, samples[first: last + 1])
-    out[own] = S[np.searchsorted(samples[first: last + 1], kk[own])]
-    mid = ~own
-    p = pos[mid]
-    alpha = ((t[kk[mid]] - ts[p]) / (ts[p + 1] - ts[p]))[:, None]
-    out[mid] = (1 - alpha) * S[p - first] + alpha * S[p + 1 - first]
+    S = [values[int(k)][gather] for k in samples[first: last + 1]]
+    dS: dict[int, np.ndarray] = {}
+    for r, (k, p) in enumerate(zip(kk.tolist(), pos.tolist(), strict=True)):
+        j = p - first
+        if samples[p] == k:
+            out[r] = S[j]
+            continue
+        if j not in dS:
+            dS[j] = S[j + 1] - S[j]
+        np.multiply(dS[j], (t[k] - ts[p]) / (ts[p + 1] - ts[p]), out=out[r])
+        out[r] += S[j]
     return out
 
 

@@ -111,3 +111,22 @@ def test_choose_storage_rules():
     assert choose_storage("auto", 352, steps, 100, 102, 101, None, 1000, can_recompute=False) == "sparse"
     with pytest.raises(ValueError, match="gradient storage 'packed'"):
         choose_storage("packed", 4, 1, 2, 3, 3, None, 1000)
+
+
+@pytest.mark.parametrize("stride", [1, 7])
+def test_gathered_values_are_the_interpolated_jacobians(systems, stride):
+    """The continuous sweep's blocks of CSR data (sample values where there is one, the linear
+    interpolation between) hold eq. (AB)'s Jacobians to round-off, over block boundaries."""
+    from fmu_falsifier.gradients.continuous import CHUNK, gathered_values, interpolated_values
+
+    tr, _ = grad(systems["HeatRod10"], "HeatRod10", "continuous", "sparse", stride=stride)
+    jac = tr.info["jacobians"]
+    gather = jac.pattern.transposed()[2]
+    at = interpolated_values(tr.times, jac.values, len(tr.times) - 1)
+    lo, hi = CHUNK - 3, 2 * CHUNK + 5
+    block = gathered_values(tr.times, jac.values, lo, hi, gather)
+    expected = np.stack([at(k)[gather] for k in range(lo, hi + 1)])
+    assert block.shape == expected.shape
+    assert np.abs(block - expected).max() <= ROUND_OFF * np.abs(expected).max()
+    own = [k - lo for k in range(lo, hi + 1) if k in jac.values]
+    assert own and np.array_equal(block[own], expected[own])   # samples: their own values, exactly

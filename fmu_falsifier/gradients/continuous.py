@@ -133,18 +133,19 @@ def gathered_values(t: np.ndarray, values: dict[int, np.ndarray], lo: int, hi: i
     kk = np.arange(lo, hi + 1)
     out = np.empty((len(kk), len(gather)))
     pos = np.clip(np.searchsorted(ts, t[kk], side="right") - 1, 0, len(ts) - 1)
-    first, last = int(pos[0]), int(min(pos[-1] + 1, len(samples) - 1))
-    S = [values[int(k)][gather] for k in samples[first: last + 1]]
+    S: dict[int, np.ndarray] = {}
     dS: dict[int, np.ndarray] = {}
     for r, (k, p) in enumerate(zip(kk.tolist(), pos.tolist(), strict=True)):
-        j = p - first
         if samples[p] == k:
-            out[r] = S[j]
+            np.take(values[k], gather, out=out[r])
             continue
-        if j not in dS:
-            dS[j] = S[j + 1] - S[j]
-        np.multiply(dS[j], (t[k] - ts[p]) / (ts[p + 1] - ts[p]), out=out[r])
-        out[r] += S[j]
+        if p not in dS:
+            for q in (p, p + 1):
+                if q not in S:
+                    S[q] = values[int(samples[q])][gather]
+            dS[p] = S[p + 1] - S[p]
+        np.multiply(dS[p], (t[k] - ts[p]) / (ts[p + 1] - ts[p]), out=out[r])
+        out[r] += S[p]
     return out
 
 

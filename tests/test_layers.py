@@ -251,13 +251,44 @@ def _import_in_fresh_interpreter(names: list[str]) -> subprocess.CompletedProces
                           timeout=120)
 
 
+#: Run in one clean interpreter (nothing of the package imported): each module is imported by a
+#: forked child of it, so every import starts from an empty package, as in a fresh interpreter, at
+#: the cost of a fork instead of an interpreter start-up; two children at a time per core.
+_EACH_ALONE = """
+import importlib, os, sys, traceback
+names, failed, running = sys.argv[1:], [], {}
+limit = 2 * (os.cpu_count() or 1)
+
+def reap():
+    pid, status = os.wait()
+    if status:
+        failed.append(running[pid])
+    del running[pid]
+
+for name in names:
+    while len(running) >= limit:
+        reap()
+    pid = os.fork()
+    if pid == 0:
+        try:
+            importlib.import_module(name)
+        except BaseException:
+            traceback.print_exc()
+            os._exit(1)
+        os._exit(0)
+    running[pid] = name
+while running:
+    reap()
+print("FAILED:" + ",".join(sorted(failed)))
+"""
+
+
 def test_every_module_imports_on_its_own():
-    failed = []
-    for m in MODULES:
-        r = _import_in_fresh_interpreter([m])
-        if r.returncode:
-            failed.append(f"{m}: {r.stderr.strip().splitlines()[-1] if r.stderr.strip() else r.returncode}")
-    assert not failed, "modules that do not import alone:\n" + "\n".join(failed)
+    r = subprocess.run([sys.executable, "-c", _EACH_ALONE, *MODULES], cwd=ROOT, capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0 and "FAILED:" in r.stdout, r.stderr
+    failed = [n for n in r.stdout.rsplit("FAILED:", 1)[1].strip().split(",") if n]
+    assert not failed, f"modules that do not import alone: {failed}\n{r.stderr[-3000:]}"
 
 
 @pytest.mark.parametrize("order", ["sorted", "reversed", "shuffled"])

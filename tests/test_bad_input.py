@@ -14,10 +14,8 @@ from __future__ import annotations
 
 import gc
 import math
-import os
 import stat
 import subprocess
-import sys
 import tempfile
 import zipfile
 from collections.abc import Callable, Iterator
@@ -26,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_run import cli
 
 from fmu_falsifier.errors import FalsifierError, FmuFileError, SignalError, SpecError, StlSyntaxError
 from fmu_falsifier.fmu import FmuSystem
@@ -38,11 +37,6 @@ from fmu_falsifier.stl import check_signals, parse
 
 ROOT = Path(__file__).resolve().parent.parent
 ERROR = "fmu-falsify: error: "
-
-
-def cli(*args: object, env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "fmu_falsifier.cli", *map(str, args)], cwd=ROOT,
-                          capture_output=True, text=True, timeout=120, env={**os.environ, **(env or {})})
 
 
 def assert_clean(proc: subprocess.CompletedProcess, *fragments: str, lines: int | None = 1) -> str:

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_run import cli
 
 from fmu_falsifier.fmu import FmuSystem
 from fmu_falsifier.problem import Problem, Requirement, SimulationOptions
@@ -25,11 +26,6 @@ from fmu_falsifier.stl.ast import format_name
 from fmu_falsifier.support import UnsupportedError, notes, recorded_names, require_supported, unsupported
 
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def cli(*args: str, cwd: Path | None = None, timeout: float = 900) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "fmu_falsifier.cli", *map(str, args)], cwd=cwd or ROOT,
-                          capture_output=True, text=True, timeout=timeout)
 
 
 def problem(system, formula: str, *, horizon: float = 1.0, grid: float = 0.01, inputs=None,

@@ -3,21 +3,15 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_run import cli
 
 from fmu_falsifier.gradients.verify import GradcheckResult
 
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "fmu_falsifier.cli", *map(str, args)], cwd=ROOT,
-                          capture_output=True, text=True, timeout=900)
 
 
 @pytest.mark.parametrize("spec, mode, variables", [("specs/steam_condenser.toml", "discrete", 3501),

@@ -211,8 +211,8 @@ def confirmation_text(confirmations: list[dict[str, Any]]) -> str:
 
 #: The keys of :func:`run_document` taken from :meth:`Result.summary <fmu_falsifier.search.base.Result.summary>`.
 RUN_SUMMARY_KEYS = ("falsified", "robustness", "critical_time", "critical_predicate", "simulations",
-                    "failed_simulations", "linearizations", "wall_seconds", "stop_reason",
-                    "confirmed_robustness", "confirmations", "gradient_storage")
+                    "failed_simulations", "linearizations", "confirmation_simulations", "wall_seconds",
+                    "stop_reason", "confirmed_robustness", "confirmations", "gradient_storage")
 
 
 def run_document(result: Result, *, spec: str | Path, requirement: str, seed: int | None,

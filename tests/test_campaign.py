@@ -27,6 +27,7 @@ from fmu_falsifier.campaign import (
     run_job,
     run_seed,
     summarize,
+    table_markdown,
 )
 
 SPEC = """\
@@ -102,11 +103,18 @@ def test_rows_are_streamed_with_derived_seeds(reference, specs) -> None:
         assert r["status"] == "ok" and r["seed"] == run_seed(11, r["run"])   # the same for every method
         assert len(r["candidate"]["w"]["w"]) == 101 and r["simulations"] <= 60
         assert r["falsified"] == (r["robustness"] < 0)
+        # every run's confirmation ensemble (here the default: CVode at rtol 1e-12) and its cost
+        if r["falsified"]:
+            assert [e["solver"] for e in r["confirmations"]] == ["cvode"] and r["confirmations"][0]["holds"]
+            assert r["confirmation_simulations"] >= 1
     easy_ur = next(t for t in reference.table if t["spec"] == specs["easy"] and t["method"] == "ur")
     assert easy_ur["falsified"] == 3 and easy_ur["finished"] == 3
+    assert easy_ur["robust"] == 3        # a one-setting ensemble: robust is confirmed
+    assert easy_ur["confirmation_simulations"] == sum(
+        r["confirmation_simulations"] for r in rows if r["spec"] == specs["easy"] and r["method"] == "ur")
     assert easy_ur["median_simulations"] <= easy_ur["avg_simulations"] * 3
     md = (reference.out_dir / "table.md").read_text()
-    assert "| avg min robustness |" in md and "median simulations" in md
+    assert "| avg min robustness |" in md and "median simulations" in md and "| robust |" in md
     assert json.loads((reference.out_dir / "table.json").read_text())["table"] == reference.table
     best = json.loads((reference.out_dir / "best_counterexample.json").read_text())
     assert best["falsified"] and best["robustness"] == min(r["robustness"] for r in rows)
@@ -236,3 +244,18 @@ def test_a_shipped_spec_runs_from_its_text_and_the_cached_fmu(fmu_path, tmp_path
     row = run_shipped(replace(Job(spec, "ur", 0, 1, Budget(max_simulations=5)), factory=factory), data)
     assert row["status"] == "ok" and row["spec"] == spec and row["simulations"] == 5
     assert factory.fmu_file.read_bytes() == data and factory.fmu_file.parent.name == factory.fmu_sha256
+
+
+def test_the_table_counts_robust_counterexamples_apart() -> None:
+    """``robust`` counts the falsifying runs whose counterexample holds under every setting."""
+    def row(run: int, holds: list[bool | None]) -> dict:
+        return {"spec": "s", "method": "m", "run": run, "status": "ok", "falsified": bool(holds[0]),
+                "robustness": -0.1 if holds[0] else 0.1, "simulations": 5, "wall_seconds": 1.0,
+                "confirmation_simulations": len(holds),
+                "confirmations": [{"solver": "cvode", "holds": h} for h in holds]}
+
+    rows = [row(0, [True, True, True]), row(1, [True, False, True]), row(2, [True, None, True]),
+            row(3, [False, True, True])]
+    (t,) = summarize(rows)
+    assert (t["falsified"], t["robust"], t["confirmation_simulations"]) == (3, 1, 12)
+    assert "| 3/4 | 1/3 |" in table_markdown([t])

@@ -34,8 +34,9 @@ ProblemFactory = Callable[[str], "Problem | ProblemSetup"]
 Row = dict[str, Any]
 
 #: The fields of a result row taken from the run's ``run --json`` document (:func:`~fmu_falsifier.report.run_document`).
-ROW_FIELDS = ("falsified", "robustness", "confirmed_robustness", "critical_time", "critical_predicate",
-              "simulations", "failed_simulations", "linearizations", "wall_seconds", "stop_reason")
+ROW_FIELDS = ("falsified", "robustness", "confirmed_robustness", "confirmations", "critical_time",
+              "critical_predicate", "simulations", "failed_simulations", "linearizations",
+              "confirmation_simulations", "wall_seconds", "stop_reason")
 
 
 class CampaignError(FalsifierError, ValueError):
@@ -193,7 +194,8 @@ def error_row(job: Job, message: str, *, detail: str | None = None, wall_seconds
     row = _base_row(job)
     row.update({"status": "error", "error": message, "detail": detail, "falsified": False, "robustness": None,
                 "confirmed_robustness": None, "simulations": None, "failed_simulations": None,
-                "linearizations": None, "wall_seconds": wall_seconds, "stop_reason": "error",
+                "linearizations": None, "confirmations": [], "confirmation_simulations": None,
+                "wall_seconds": wall_seconds, "stop_reason": "error",
                 "candidate": None})
     return row
 

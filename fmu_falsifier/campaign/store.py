@@ -45,8 +45,10 @@ def open_results(out_dir: Path) -> JsonlAppender:
 def summarize(rows: Iterable[Row]) -> list[dict[str, Any]]:
     """The paper's table, one entry per (spec, method) in order of first appearance.
 
-    ``falsified`` counts confirmed falsifications among the finished runs; the averages are over
-    the finished (non-error) runs: min robustness, wall time, simulations (and their median).
+    ``falsified`` counts confirmed falsifications among the finished runs (confirmed under the
+    primary confirmation setting), ``robust`` those that hold under every setting of the
+    confirmation ensemble; the averages are over the finished (non-error) runs: min robustness,
+    wall time, simulations (and their median); ``confirmation_simulations`` is their total.
     """
     groups: dict[tuple[str, str], list[Row]] = {}
     for r in rows:
@@ -59,6 +61,8 @@ def summarize(rows: Iterable[Row]) -> list[dict[str, Any]]:
         sims = [r["simulations"] for r in ok if r.get("simulations") is not None]
         out.append({"spec": spec, "method": method, "runs": len(rs), "finished": len(ok),
                     "errors": len(rs) - len(ok), "falsified": sum(1 for r in ok if r.get("falsified")),
+                    "robust": sum(1 for r in ok if r.get("falsified") and holds_everywhere(r)),
+                    "confirmation_simulations": sum(r.get("confirmation_simulations") or 0 for r in ok),
                     "avg_min_robustness": statistics.fmean(rob) if rob else None,
                     "avg_seconds": statistics.fmean(times) if times else None,
                     "avg_simulations": statistics.fmean(sims) if sims else None,
@@ -66,16 +70,23 @@ def summarize(rows: Iterable[Row]) -> list[dict[str, Any]]:
     return out
 
 
+def holds_everywhere(row: Row) -> bool:
+    """A falsifying row's counterexample holds under every confirmation setting (``robust``)."""
+    entries = row.get("confirmations") or []
+    return bool(entries) and all(e.get("holds") is True for e in entries)
+
+
 def table_markdown(table: Sequence[Mapping[str, Any]]) -> str:
     """The table as Markdown (falsified as ``k/N`` of the finished runs)."""
     def f(v: Any, fmt: str) -> str:
         return "–" if v is None else format(v, fmt)
 
-    lines = ["| spec | method | falsified | errors | avg min robustness | avg time (s) | avg simulations "
+    lines = ["| spec | method | falsified | robust | errors | avg min robustness | avg time (s) | avg simulations "
              "| median simulations |",
-             "|---|---|---:|---:|---:|---:|---:|---:|"]
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
     for t in table:
-        lines.append(f"| {t['spec']} | {t['method']} | {t['falsified']}/{t['finished']} | {t['errors']} "
+        lines.append(f"| {t['spec']} | {t['method']} | {t['falsified']}/{t['finished']} "
+                     f"| {t['robust']}/{t['falsified']} | {t['errors']} "
                      f"| {f(t['avg_min_robustness'], '.4g')} | {f(t['avg_seconds'], '.2f')} "
                      f"| {f(t['avg_simulations'], '.1f')} | {f(t['median_simulations'], 'g')} |")
     return "\n".join(lines) + "\n"

@@ -255,6 +255,8 @@ class Result:
     confirmed_robustness: float | None = None
     extra: dict[str, Any] = field(default_factory=dict)
     gradient_storage: str | None = None   # dense, sparse, recompute (joined by + if several ran)
+    #: the re-simulations under the confirmation settings (not in ``simulations``)
+    confirmation_simulations: int = 0
 
     @property
     def robustness(self) -> float:
@@ -287,6 +289,7 @@ class Result:
             "simulations": self.simulations,
             "failed_simulations": self.failed_simulations,
             "linearizations": self.linearizations,
+            "confirmation_simulations": self.confirmation_simulations,
             "wall_seconds": self.wall_seconds,
             "method": self.method,
             "seed": self.seed,
@@ -318,4 +321,5 @@ def falsify(problem: Problem, *, search: Strategy, budget: Budget | None = None,
         wall_seconds=time.perf_counter() - t0, seed=seed, method=getattr(search, "name", "search"),
         stop_reason=reason, history=ctx.history, unconfirmed=ctx.unconfirmed,
         confirmed_robustness=None if ctx.falsification is None else ctx.falsification.confirmed_value,
-        gradient_storage="+".join(ctx.counters.gradient_storage) or None)
+        gradient_storage="+".join(ctx.counters.gradient_storage) or None,
+        confirmation_simulations=ctx.counters.confirmations)

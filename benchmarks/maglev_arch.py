@@ -1,0 +1,141 @@
+"""The ARCH-COMP NN (Maglev) campaign as a user runs it: the shipped specs, the product's methods.
+
+    python benchmarks/maglev_arch.py --runs 50 --budget 100 --methods sa,ur --workers 2 \\
+        --out out/maglev_arch --doc docs/results-maglev.md
+
+Runs ``specs/maglev_arch1.toml`` and ``specs/maglev_arch2.toml`` (instances 1 and 2), each with
+its requirements ``beta_003`` and ``beta_004``, ``--runs`` runs per method with a budget of
+``--budget`` simulations, through :func:`fmu_falsifier.campaign.run_campaign` (resumable: run the
+same command again after an interruption). A run stops at the first candidate whose negative
+robustness holds under the spec's first ``[[confirmation]]`` setting, the benchmark's own
+simulator; the table counts those (``falsified``) and, beside them, the counterexamples that hold
+under every setting of the ensemble (``robust``), with the number of runs in which each setting
+holds. ``--summarize DIR`` prints the table of a finished (or interrupted) campaign again.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import ROOT, fmu  # noqa: E402
+
+SPECS = {1: ROOT / "specs" / "maglev_arch1.toml", 2: ROOT / "specs" / "maglev_arch2.toml"}
+REQUIREMENTS = {"beta_003": 0.03, "beta_004": 0.04}
+START, END = "<!-- arch-campaign:start -->", "<!-- arch-campaign:end -->"
+
+
+def spec_refs(instances: list[int], betas: list[str]) -> list[str]:
+    return [f"{SPECS[i]}#{r}" for i in instances for r in betas]
+
+
+def setting_label(entry: dict) -> str:
+    if entry.get("solver") in ("rk4", "dopri5") and entry.get("rtol") is None:
+        return f"{entry['solver']} {entry['step'] * 1e3:g} ms"
+    if entry.get("solver") == "dopri5":
+        return f"dopri5 {entry['step'] * 1e3:g} ms rtol {entry['rtol']:g}"
+    return f"{entry.get('solver')} rtol {entry.get('rtol'):g}"
+
+
+def rows_table(rows: list[dict], budget: int) -> str:
+    """The campaign table: per instance, beta and method, by benchmark-setting and by robust verdict."""
+    from fmu_falsifier.campaign.store import holds_everywhere
+
+    groups: dict[tuple[int, str, str], list[dict]] = {}
+    for r in rows:
+        spec, _, req = r["spec"].partition("#")
+        inst = 1 if spec.endswith("maglev_arch1.toml") else 2
+        groups.setdefault((inst, req, r["method"]), []).append(r)
+    labels: list[str] = []
+    for r in rows:
+        for e in r.get("confirmations") or []:
+            if setting_label(e) not in labels:
+                labels.append(setting_label(e))
+    head = ["instance", "beta", "method", f"falsified ({labels[0] if labels else 'primary'})",
+            "median simulations", "mean simulations", "robust (all settings)",
+            *[f"holds under {lab}" for lab in labels[1:]],
+            "confirmation simulations (all runs)", "median best robustness", "s / run"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+
+    def med(v: list[float]) -> str:
+        return f"{statistics.median(v):g}" if v else "–"
+
+    for (inst, req, method), rs in sorted(groups.items(), key=lambda kv: (kv[0][1], kv[0][0])):
+        ok = [r for r in rs if r.get("status") == "ok"]
+        hit = [r for r in ok if r.get("falsified")]
+        sims = [r["simulations"] for r in hit]
+        held = []
+        for lab in labels[1:]:
+            held.append(sum(1 for r in hit for e in r.get("confirmations") or []
+                            if setting_label(e) == lab and e.get("holds") is True))
+        best = [r["robustness"] for r in ok if r.get("robustness") is not None]
+        cells = [str(inst), f"{REQUIREMENTS.get(req, req)}", method, f"{len(hit)}/{len(ok)}", med(sims),
+                 f"{statistics.fmean(sims):.1f}" if sims else "–",
+                 f"{sum(holds_everywhere(r) for r in hit)}/{len(hit)}", *[f"{h}/{len(hit)}" for h in held],
+                 str(sum(r.get("confirmation_simulations") or 0 for r in ok)),
+                 f"{statistics.median(best):+.4f}" if best else "–",
+                 f"{statistics.fmean(r['wall_seconds'] for r in ok):.1f}" if ok else "–"]
+        if len(ok) < len(rs):
+            cells[3] += f" ({len(rs) - len(ok)} errors)"
+        lines.append("| " + " | ".join(cells) + " |")
+    lines.append(f"\nBudget {budget} search simulations (RK4 on the 0.01 s grid) per run; a run that does not "
+                 "falsify spends all of it. `falsified` counts the runs whose counterexample holds under the "
+                 "spec's first confirmation setting; the re-simulations under the confirmation settings (of "
+                 "every negative the search met, confirmed or not) are counted apart from the search's "
+                 "simulations.")
+    return "\n".join(lines)
+
+
+def write_doc(path: Path, text: str, command: str, seconds: float) -> None:
+    """Replace the block between the arch-campaign markers of ``path`` (or append it)."""
+    wall = f" ({seconds / 60:.0f} min wall)" if seconds else ""
+    block = f"{START}\n\n`{command}`{wall}:\n\n{text}\n\n{END}"
+    doc = path.read_text() if path.exists() else ""
+    if START in doc and END in doc:
+        doc = doc[: doc.index(START)] + block + doc[doc.index(END) + len(END):]
+    else:
+        doc = doc.rstrip() + "\n\n" + block + "\n"
+    path.write_text(doc)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=50)
+    ap.add_argument("--budget", type=int, default=100, help="search simulations per run")
+    ap.add_argument("--methods", default="sa,ur", help="comma list of registered methods (fmu-falsify methods)")
+    ap.add_argument("--instances", default="1,2")
+    ap.add_argument("--requirements", default="beta_003,beta_004")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--seed", type=int, default=0, help="the campaign's base seed")
+    ap.add_argument("--out", type=Path, default=ROOT / "out" / "maglev_arch")
+    ap.add_argument("--doc", type=Path, help="write the table into this markdown file (between markers)")
+    ap.add_argument("--summarize", action="store_true", help="print (and --doc) the table of --out; no runs")
+    args = ap.parse_args(argv)
+    from fmu_falsifier.budget import Budget
+    from fmu_falsifier.campaign import make_jobs, read_results, run_campaign
+
+    cmd = "python benchmarks/maglev_arch.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    t0 = time.perf_counter()
+    if not args.summarize:
+        fmu("Maglev")
+        jobs = make_jobs(spec_refs([int(i) for i in args.instances.split(",")], args.requirements.split(",")),
+                         [m for m in args.methods.split(",") if m], args.runs,
+                         budget=Budget(max_simulations=args.budget), base_seed=args.seed)
+        result = run_campaign(jobs, args.out, workers=args.workers, resume=True)
+        if result.interrupted:
+            print(f"interrupted ({result.interrupted}); run the same command again to finish", file=sys.stderr)
+    rows = read_results(args.out / "results.jsonl")
+    seconds = sum(r.get("wall_seconds") or 0.0 for r in rows) / max(1, args.workers)
+    text = rows_table(rows, args.budget)
+    print(text)
+    if args.doc:
+        write_doc(args.doc, text, cmd, seconds if args.summarize else time.perf_counter() - t0)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

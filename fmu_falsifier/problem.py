@@ -14,6 +14,7 @@ Numerical failure is a result, not an exception: the search goes on.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -153,6 +154,10 @@ class Problem:
     #: solver-robust search: a candidate's score is its worst (largest) robustness over the
     #: search's setting and every confirmation setting
     robust: bool = False
+    #: near-miss confirmation: a candidate whose (non-negative) search robustness is below this
+    #: margin is re-simulated under the primary confirmation setting too, and counts when it is
+    #: violated there (the search's solver is a fast proxy whose error is about this margin)
+    confirm_below: float = 0.0
 
     def __post_init__(self) -> None:
         names = set(self.system.variable_names)
@@ -249,8 +254,9 @@ class Problem:
             return Evaluation(candidate, math.nan, trace=trace, error="the robustness is NaN")
         return Evaluation(candidate, float(rob.value), robustness=rob, trace=trace)
 
-    def confirm(self, ev: Evaluation) -> tuple[list[dict[str, Any]], int]:
-        """Re-simulate an evaluated candidate under every confirmation setting.
+    def confirm(self, ev: Evaluation, settings: Sequence[SimulationOptions] | None = None
+                ) -> tuple[list[dict[str, Any]], int]:
+        """Re-simulate an evaluated candidate under every confirmation setting (or ``settings``).
 
         Returns one entry per setting, ``{solver, rtol, atol, step, robustness, holds, note}``
         (``holds``: the robustness is negative there; ``None`` when the setting could not confirm:
@@ -259,7 +265,7 @@ class Problem:
         entries: list[dict[str, Any]] = []
         runs = 0
         search = self.setting_document(self.options)
-        for options in self.confirmation_settings():
+        for options in self.confirmation_settings() if settings is None else settings:
             doc: dict[str, Any] = {**self.setting_document(options), "robustness": None, "holds": None,
                                    "note": None}
             entries.append(doc)

@@ -9,7 +9,9 @@ raising :class:`~fmu_falsifier.errors.Falsified` or :class:`~fmu_falsifier.error
 confirmed falsification without code of its own for it. The confirmation is an ensemble of
 settings (:meth:`Problem.confirm <fmu_falsifier.problem.Problem.confirm>`): a counterexample counts
 when it holds under the first; with ``problem.robust`` every candidate is scored by its worst
-(largest) robustness over the search's setting and the ensemble.
+(largest) robustness over the search's setting and the ensemble; with ``problem.confirm_below``
+a near miss (a robustness below that margin under the search's fast setting) is re-simulated
+under the primary setting too and counts when it is violated there.
 
 Samplers (uniform random, simulated annealing, CMA-ES, ...) implement the :class:`Sampler`
 ask/tell protocol so that hybrids can interleave them with the local search.
@@ -88,6 +90,8 @@ class SearchContext:
             self.callback(ev)
         if ev.falsifying:
             self._confirm(ev)
+        elif self.confirm and not ev.failed and not self.problem.robust and ev.value < self.problem.confirm_below:
+            self._confirm_near_miss(ev)
         return ev
 
     def _worst_over_ensemble(self, ev: Evaluation) -> None:
@@ -122,6 +126,24 @@ class SearchContext:
             self.falsification = ev
             raise Falsified()
         self.unconfirmed.append(ev)
+
+    def _confirm_near_miss(self, ev: Evaluation) -> None:
+        """A candidate within ``problem.confirm_below`` of violation under the search's setting:
+        re-simulated under the primary setting first (one confirmation), under the rest of the
+        ensemble only when it is violated there; then it counts like a confirmed negative."""
+        settings = self.problem.confirmation_settings()
+        entries, runs = self.problem.confirm(ev, settings[:1])
+        self.counters.confirmations += runs
+        if entries[0]["holds"] is True and len(settings) > 1:
+            more, runs = self.problem.confirm(ev, settings[1:])
+            self.counters.confirmations += runs
+            entries += more
+        ev.confirmations = entries
+        ev.confirmed_value = entries[0]["robustness"]
+        ev.confirmed = entries[0]["holds"] is True
+        if ev.confirmed:
+            self.falsification = ev
+            raise Falsified()
 
     def check(self) -> None:
         """Raise if the budget is spent (for strategies doing work between evaluations)."""
@@ -302,7 +324,9 @@ def falsify(problem: Problem, *, search: Strategy, budget: Budget | None = None,
             callback: Callable[[Evaluation], None] | None = None, confirm: bool = True) -> Result:
     """Search for a falsifying candidate of ``problem`` with ``search`` within ``budget``.
 
-    Stops at the first negative robustness that a tight-tolerance re-simulation confirms.
+    Stops at the first negative robustness that a re-simulation under the primary confirmation
+    setting confirms (with ``problem.confirm_below``, also at the first near miss that is violated
+    there).
     """
     budget = budget or Budget()
     ctx = SearchContext(problem, budget, seed, callback, confirm)

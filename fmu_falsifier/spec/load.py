@@ -40,7 +40,7 @@ CONFIRM_KEYS = ("solver", "rtol", "atol", "substeps", "step")
 INPUT_KEYS = ("range", "nominal", "parameterization", "control_points", "varying_times", "min_step",
               "description")
 REQ_KEYS = ("formula", "description")
-SEARCH_KEYS = ("method", "options", "robust")
+SEARCH_KEYS = ("method", "options", "robust", "confirm_below")
 BUDGET_KEYS = ("max_simulations", "max_seconds", "max_linearizations")
 #: Most grid points a spec may ask for.
 MAX_GRID_POINTS = 10_000_000
@@ -92,6 +92,7 @@ def _validate(path: Path, text: str, data: dict[str, Any], system: Any, opener: 
     simulation = _sim_options(c, data, "simulation", SimulationOptions())
     confirmations = _confirmations(c, data, grid)
     robust = _robust(c, data)
+    confirm_below = _confirm_below(c, data)
     inputs = _inputs(c, data, system, grid, horizon)
     fixed, searched = _start_values(c, data, system)
     if system is not None and not inputs and not searched:
@@ -109,7 +110,7 @@ def _validate(path: Path, text: str, data: dict[str, Any], system: Any, opener: 
                 grid=float(grid), inputs=tuple(inputs), fixed_start=fixed, searched_start=tuple(searched),
                 requirements=tuple(requirements), simulation=simulation,
                 confirmation=confirmations[0] if confirmations else TIGHT, confirmations=confirmations,
-                robust=robust,
+                robust=robust, confirm_below=confirm_below,
                 method=method, method_options=dict(options), max_simulations=_int(max_sims),
                 max_seconds=None if max_secs is None else float(max_secs), max_linearizations=_int(max_lins),
                 seed=seed, markers=markers, data=data, text=text, _system=system)
@@ -368,6 +369,17 @@ def _robust(c: Checker, data: dict[str, Any]) -> bool:
         c.add("search", "robust", f"expected true or false, found {type_name(v)}", v)
         return False
     return v
+
+
+def _confirm_below(c: Checker, data: dict[str, Any]) -> float:
+    """``[search] confirm_below = M``: near misses (robustness below M) are confirmed too."""
+    search = data.get("search")
+    v = search.get("confirm_below", 0.0) if isinstance(search, dict) else 0.0
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v < 0:
+        c.add("search", "confirm_below", "expected a robustness margin, a finite number >= 0, found "
+              f"{toml_text(v) if isinstance(v, int | float | str) else type_name(v)}", v)
+        return 0.0
+    return float(v)
 
 
 def _input(c: Checker, table: str, name: str, d: dict[str, Any], grid: float | None,

@@ -87,6 +87,8 @@ class Spec:
     confirmations: tuple[SimulationOptions, ...] | None = None
     #: ``[search] robust``: solver-robust search over the ensemble
     robust: bool = False
+    #: ``[search] confirm_below``: near misses below this robustness are confirmed too
+    confirm_below: float = 0.0
 
     # -- the pieces of a falsification -----------------------------------------------------------------
     @cached_property
@@ -129,7 +131,8 @@ class Spec:
         req = self.requirement(requirement)
         return Problem(self.system, req.requirement(), self.input_space(),
                        InitialSpace(self.searched_start), dict(self.fixed_start), self.simulation,
-                       self.confirmations, name=f"{self.name}/{req.name}", robust=self.robust)
+                       self.confirmations, name=f"{self.name}/{req.name}", robust=self.robust,
+                       confirm_below=self.confirm_below)
 
     def parameterization(self) -> Any:
         """The samplers' input parameterization built from the ``[inputs.*]`` tables."""

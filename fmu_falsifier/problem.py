@@ -52,11 +52,13 @@ class Requirement:
 
 @dataclass(frozen=True)
 class SimulationOptions:
-    """How candidates are simulated: ``rk4`` (fixed step on the grid, exact discrete adjoint)
-    or an adaptive solver with tolerances (``cvode``, ``radau``, ``lsoda``).
+    """How candidates are simulated: ``rk4`` (fixed step on the grid, exact discrete adjoint),
+    ``dopri5`` (ode45's Dormand–Prince 5(4) with ``rtol``/``atol`` inside fixed pieces of the grid
+    interval, no adjoint) or ``cvode`` (adaptive BDF with tolerances); the list is
+    ``fmu_falsifier.fmu.system.SOLVERS``.
 
-    ``step`` (seconds, optional): the RK4 step (it sets ``substeps`` per grid interval) or, for a
-    co-simulation FMU, the communication step (the grid interval cut into equal pieces); a
+    ``step`` (seconds, optional): the RK4 step or dopri5's piece (either sets ``substeps`` per grid
+    interval) or, for a co-simulation FMU, the communication step (the grid interval cut into equal pieces); a
     co-simulation FMU ignores ``solver``, ``rtol`` and ``atol`` (it integrates itself)."""
 
     solver: str = "rk4"
@@ -79,6 +81,8 @@ def _storage_options(opts: SimulationOptions) -> dict:
     return out
 
 
+#: The solvers that step each grid interval in ``pieces()`` equal pieces (``step`` or ``substeps``).
+FIXED_PIECES = ("rk4", "dopri5")
 TIGHT = SimulationOptions(solver="cvode", rtol=1e-12, atol=1e-14)
 #: How much finer than the search's the default confirmation of a co-simulation FMU steps.
 CS_REFINEMENT = 10
@@ -95,12 +99,15 @@ def setting_document(options: SimulationOptions, interface: str, grid: float) ->
     """What a setting really does with this FMU: ``{solver, rtol, atol, step}`` (JSON-ready).
 
     A co-simulation FMU integrates itself: the solver is ``"co-simulation"``, the tolerances are
-    ``None`` and ``step`` is the communication step; an adaptive solver's ``step`` is ``None``."""
+    ``None`` and ``step`` is the communication step; dopri5's ``step`` is its piece (the longest step it
+    takes), cvode's is ``None``."""
     h = grid / pieces(options, grid)
     if interface == "cs":
         return {"solver": "co-simulation", "rtol": None, "atol": None, "step": h}
     if options.solver == "rk4":
         return {"solver": "rk4", "rtol": None, "atol": None, "step": h}
+    if options.solver == "dopri5":
+        return {"solver": "dopri5", "rtol": options.rtol, "atol": options.atol, "step": h}
     return {"solver": options.solver, "rtol": options.rtol, "atol": options.atol, "step": None}
 
 
@@ -228,7 +235,7 @@ class Problem:
         return self.system.simulate(
             dict(zip(self.inputs.names, candidate.w, strict=True)), self.times,
             start=self.start_values(candidate), solver=opts.solver, rtol=opts.rtol, atol=opts.atol,
-            substeps=m if opts.solver == "rk4" else opts.substeps, record_stages=linearize == "stages",
+            substeps=m if opts.solver in FIXED_PIECES else opts.substeps, record_stages=linearize == "stages",
             jacobians_at=None if linearize is None else (grid if linearize == "grid" else [n - 1]),
             **_storage_options(opts))
 

@@ -10,6 +10,8 @@ from typing import Any
 
 import numpy as np
 
+from ..argtypes import positive_int
+from ..fmu.system import SOLVERS
 from ..trace import csv_text
 from .arguments import (
     add_simulation_options,
@@ -87,7 +89,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     times = grid(args.stop, args.grid)
     inputs = input_values(system, args.input, times)
     start = start_values(system, args.start)
-    trace = system.simulate(inputs, times, start=start, solver=args.solver, rtol=args.rtol, atol=args.atol)
+    trace = system.simulate(inputs, times, start=start, solver=args.solver, rtol=args.rtol, atol=args.atol,
+                            substeps=args.substeps)
     text = csv_text(trace.times, trace.output_names, trace.outputs)
     if args.csv:
         Path(args.csv).parent.mkdir(parents=True, exist_ok=True)
@@ -141,7 +144,9 @@ def register(sub: Any, common: argparse.ArgumentParser) -> None:
     add_simulation_options(p)
     p.add_argument("--stop", type=positive_float, required=True, metavar="T", help="stop time (s)")
     p.add_argument("--csv", metavar="OUT", help="write the CSV here (default: standard output)")
-    p.add_argument("--solver", choices=("rk4", "cvode"), default="cvode")
+    p.add_argument("--solver", choices=SOLVERS, default="cvode")
+    p.add_argument("--substeps", type=positive_int, default=1, metavar="N",
+                   help="rk4 steps, or dopri5 pieces (its longest step), per grid interval (1)")
     p.add_argument("--rtol", type=positive_float, default=1e-8)
     p.add_argument("--atol", type=positive_float, default=1e-10)
     p.set_defaults(func=cmd_simulate)

@@ -1,5 +1,6 @@
-"""The harness-owned time stepping of model exchange: fixed-step RK4 or CVode (:mod:`.cvode`); co-simulation
-stepping is :mod:`.cosim`.
+"""The harness-owned time stepping of model exchange: fixed-step RK4, Dormand–Prince 5(4) with ode45's
+error control inside fixed pieces (:mod:`.dopri5`) or CVode (:mod:`.cvode`); co-simulation stepping is
+:mod:`.cosim`.
 
 Inputs are held constant over each grid interval (``u(t) = w[:, k]`` on ``[t_k, t_{k+1})``),
 so the grid points are the only places inputs change. Optionally the Jacobians
@@ -37,6 +38,7 @@ import numpy as np
 from ..errors import FmuError
 from . import event_probes, events, jacobian
 from .cvode import CvodeStepper
+from .dopri5 import Dopri5Stepper
 from .events import Event, IndicatorWatch
 from .jacobian import SparsePattern
 from .jacobian_storage import GridJacobians, Stages, keep_below, stage_buffer
@@ -82,6 +84,7 @@ class RunResult:
     # grid index -> (FMU state, next time event) after that point was recorded (recompute storage)
     checkpoints: dict[int, tuple] = field(default_factory=dict)
     jumps: list = field(default_factory=list)  # event_probes.EventJump per event (when linearizing)
+    dopri5: dict | None = None  # Dopri5Stepper.stats() of a dopri5 run: does the tolerance bind?
 
 
 class MeLoop:
@@ -105,6 +108,8 @@ class MeLoop:
         self.continuous_inputs: list[int] = []
         self.inputs_now: np.ndarray | None = None
         self.pattern: SparsePattern | None = None   # set by run: compressed stage Jacobians
+        self.dopri5: Dopri5Stepper | None = None      # set by run for solver="dopri5"
+        self._step = self._rk4_step                     # one piece of a grid interval: RK4 or dopri5
         self.use_inputs(None)
 
     def use_inputs(self, written: np.ndarray | None) -> None:
@@ -140,6 +145,8 @@ class MeLoop:
         """Set the written continuous inputs (discrete ones: ``set_discrete_inputs``, in event mode)."""
         buf = self.buf
         self.inputs_now = u
+        if self.dopri5 is not None:
+            self.dopri5.forget()
         if not buf.nu:
             return
         buf.u_np[:] = u
@@ -215,6 +222,9 @@ class MeLoop:
         if req.grid_storage == "sparse":
             res.jac = GridJacobians(req.pattern)
         cvode = CvodeStepper(self, x, times[0], req.times, req.rtol, req.atol) if req.solver == "cvode" else None
+        self.dopri5 = Dopri5Stepper(self.rhs, req.rtol, req.atol, nx, self.sys.name) \
+            if req.solver == "dopri5" else None
+        self._step = self._rk4_step if self.dopri5 is None else self.dopri5.piece
         watching = self.buf.nz > 0
         if watching and cvode is None and self._overrides("_rk4"):
             raise FmuError("this loop's RK4 hook assumes whole substeps (the sampled-data gradient), but the "
@@ -292,6 +302,8 @@ class MeLoop:
                 res.jac.setdefault(k, stages.jac[k, 0, 0])
         if self.termination is not None:
             self._cut(res, kept, float(times[kept - 1]) if kept else None)
+        if self.dopri5 is not None:
+            res.dopri5 = self.dopri5.stats()
         return res
 
     def _grid_point_causes(self, k: int, w: np.ndarray, due: list[str], crossed: list[int],
@@ -355,6 +367,8 @@ class MeLoop:
         """
         kind, crossed = self.event_cause or ("time", ())
         self.event_cause = None
+        if self.dopri5 is not None:
+            self.dopri5.forget()
         pre = event_probes.before_event(self, t, x, crossed, self.sys.capabilities.fmu_state) if self.probe else None
         update = events.event_mode(self.inst, self.buf, self.sys.name, x,
                                    self.set_discrete_inputs if self.discrete_inputs else None)
@@ -428,7 +442,7 @@ class MeLoop:
             J = stages.jac[k, s] if stages is not None and stages.jac is not None and t == bounds[s] \
                 and e == bounds[s + 1] else None
             J, K = event_probes.step_buffers(stages, J, self.buf.nx)
-            x_new = self._rk4_step(t, e - t, x, u, J, method, K)
+            x_new = self._step(t, e - t, x, u, J, method, K)
             if not math.isfinite(x_new.sum()):
                 raise FmuError("the state became NaN or infinite", fmu=self.sys.name, time=e)
             self._set_state(e, x_new)
@@ -444,13 +458,13 @@ class MeLoop:
             tried: dict[float, np.ndarray] = {e: x_new}
 
             def g(tt: float, t=t, x=x, tried=tried) -> np.ndarray:
-                xx = self._rk4_step(t, tt - t, x, u, None, method)
+                xx = self._step(t, tt - t, x, u, None, method)
                 tried[tt] = xx
                 self._set_state(tt, xx)
                 return events.read_indicators(self.inst, self.buf)
 
             te = events.locate_crossing(g, self.watch, t, e, crossed)
-            x_e = tried[te] if te in tried else self._rk4_step(t, te - t, x, u, None, method)
+            x_e = tried[te] if te in tried else self._step(t, te - t, x, u, None, method)
             self._set_state(te, x_e)
             crossed = self.watch.crossed(events.read_indicators(self.inst, self.buf)) or crossed
             if stages is not None:
@@ -484,12 +498,13 @@ class MeLoop:
         return bool(enter), bool(term)
 
     def _rk4(self, t0, t1, x, u, m, stages, k, req) -> np.ndarray:
-        """``m`` equal RK4 substeps from ``t0`` to ``t1`` (stage Jacobians into ``stages``)."""
+        """``m`` equal pieces from ``t0`` to ``t1``: one RK4 step each (stage Jacobians into ``stages``), or
+        dopri5's error-controlled steps (``self._step``, chosen once per run)."""
         h = (t1 - t0) / m
         method = req.jac_method
         for s in range(m):
             J = None if stages is None or stages.jac is None else stages.jac[k, s]
-            x = self._rk4_step(t0 + s * h, h, x, u, J, method)
+            x = self._step(t0 + s * h, h, x, u, J, method)
         if not math.isfinite(x.sum()):
             raise FmuError("the state became NaN or infinite", fmu=self.sys.name, time=t1)
         return x

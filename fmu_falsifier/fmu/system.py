@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import FmuError, SignalError
+from ..errors import FalsifierError, FmuError, SignalError
 from ..names import did_you_mean
 from ..trace import Trace
 from . import event_probes, events, jacobian, jacobian_storage
@@ -30,7 +30,8 @@ from .linearization import Linearization
 from .protocol import VariableNames
 from .variables import FMI_KIND, read_structure, read_variables, start_number
 
-SOLVERS = ("rk4", "cvode")
+#: The model-exchange solvers (the one list: specs, the CLI and ``simulate`` check against it).
+SOLVERS = ("rk4", "cvode", "dopri5")
 CROSS_CHECK_RTOL = 1e-5
 
 
@@ -299,8 +300,11 @@ class FmuSystem(VariableNames):
         """Simulate on the grid ``times`` with inputs held over each grid interval.
 
         ``solver``: ``"rk4"`` (fixed step: ``substeps`` RK4 steps per grid interval; exact discrete
-        adjoint with ``record_stages``) or ``"cvode"`` (BDF with ``rtol``/``atol``, re-initialized
-        where an input jumps). Co-simulation FMUs use their own ``fmi2DoStep``.
+        adjoint with ``record_stages``), ``"dopri5"`` (Dormand–Prince 5(4), ode45's error control with
+        ``rtol``/``atol`` inside ``substeps`` equal pieces per grid interval, Simulink's sample hits;
+        ``info["dopri5"]`` counts its rejected steps and its largest accepted error ratio; no
+        linearization) or ``"cvode"`` (BDF with ``rtol``/``atol``, re-initialized where an input
+        jumps). Co-simulation FMUs use their own ``fmi2DoStep``.
 
         Model exchange handles time, state and step events as fmpy does (see
         :mod:`fmu_falsifier.fmu.integrate`): a grid point records the values after an event at
@@ -317,6 +321,9 @@ class FmuSystem(VariableNames):
             raise SignalError("simulation grid: expected at least two strictly increasing times")
         if solver not in SOLVERS:
             raise ValueError(f"solver {solver!r}: expected one of {', '.join(SOLVERS)}")
+        if solver == "dopri5" and (record_stages or jacobians_at is not None) and self.interface == "me":
+            raise FalsifierError("linearizing along a trajectory (gradients, record_stages, jacobians_at) "
+                                 "needs solver 'rk4' (or 'cvode'), not 'dopri5'")
         w = self.input_matrix(inputs, times)
         written = np.array([n in (inputs or {}) for n in self.input_names], dtype=bool)
         self._written = written
@@ -354,6 +361,8 @@ class FmuSystem(VariableNames):
                 "inputs_written": [n for n, wr in zip(self.input_names, written, strict=True) if wr],
                 "gradient_storage": storage,
                 "jumps": res.jumps}  # event_probes.EventJump per event when linearizing
+        if getattr(res, "dopri5", None) is not None:
+            info["dopri5"] = res.dopri5   # {accepted, rejected, max_error_ratio}
         return Trace(times=times[:kept], states=res.states, outputs=res.outputs, inputs=w[:, :kept],
                      state_names=self.state_names, output_names=self.output_names,
                      input_names=self.input_names, stages=res.stages, info=info,

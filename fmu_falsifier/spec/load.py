@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 import tomllib
 
 from ..errors import FalsifierError, SpecError, StlSyntaxError
+from ..fmu.system import SOLVERS as FMU_SOLVERS
 from ..names import did_you_mean
 from ..problem import TIGHT, SimulationOptions
 from ..signals import InputRange
@@ -31,7 +32,7 @@ if TYPE_CHECKING:
 METHODS = ("ur", "sa", "gd", "ur+gd", "sa+gd", "cmaes", "cmaes+gd")
 #: Input parameterizations: ``grid`` is the free-form signal on the simulation grid (held per step).
 PARAMETERIZATIONS = ("grid", "hold", "linear", "pchip")
-SOLVERS = ("rk4", "cvode", "radau", "lsoda")
+SOLVERS = FMU_SOLVERS  # the runtime's list: a solver that loads is one that runs
 
 TOP_KEYS = ("name", "description", "fmu", "horizon", "grid", "seed", "simulation", "confirmation",
             "inputs", "initial", "parameters", "requirements", "search", "budget", "markers")

@@ -109,7 +109,7 @@ class MeLoop:
         self.inputs_now: np.ndarray | None = None
         self.pattern: SparsePattern | None = None   # set by run: compressed stage Jacobians
         self.dopri5: Dopri5Stepper | None = None      # set by run for solver="dopri5"
-        self._step = self._rk4_step                     # one piece of a grid interval: RK4 or dopri5
+        self._piece_step = self._rk4_step               # one piece of a grid interval: RK4 or dopri5
         self.use_inputs(None)
 
     def use_inputs(self, written: np.ndarray | None) -> None:
@@ -224,7 +224,7 @@ class MeLoop:
         cvode = CvodeStepper(self, x, times[0], req.times, req.rtol, req.atol) if req.solver == "cvode" else None
         self.dopri5 = Dopri5Stepper(self.rhs, req.rtol, req.atol, nx, self.sys.name) \
             if req.solver == "dopri5" else None
-        self._step = self._rk4_step if self.dopri5 is None else self.dopri5.piece
+        self._piece_step = self._rk4_step if self.dopri5 is None else self.dopri5.piece
         watching = self.buf.nz > 0
         if watching and cvode is None and self._overrides("_rk4"):
             raise FmuError("this loop's RK4 hook assumes whole substeps (the sampled-data gradient), but the "
@@ -442,7 +442,7 @@ class MeLoop:
             J = stages.jac[k, s] if stages is not None and stages.jac is not None and t == bounds[s] \
                 and e == bounds[s + 1] else None
             J, K = event_probes.step_buffers(stages, J, self.buf.nx)
-            x_new = self._step(t, e - t, x, u, J, method, K)
+            x_new = self._piece_step(t, e - t, x, u, J, method, K)
             if not math.isfinite(x_new.sum()):
                 raise FmuError("the state became NaN or infinite", fmu=self.sys.name, time=e)
             self._set_state(e, x_new)
@@ -458,13 +458,13 @@ class MeLoop:
             tried: dict[float, np.ndarray] = {e: x_new}
 
             def g(tt: float, t=t, x=x, tried=tried) -> np.ndarray:
-                xx = self._step(t, tt - t, x, u, None, method)
+                xx = self._piece_step(t, tt - t, x, u, None, method)
                 tried[tt] = xx
                 self._set_state(tt, xx)
                 return events.read_indicators(self.inst, self.buf)
 
             te = events.locate_crossing(g, self.watch, t, e, crossed)
-            x_e = tried[te] if te in tried else self._step(t, te - t, x, u, None, method)
+            x_e = tried[te] if te in tried else self._piece_step(t, te - t, x, u, None, method)
             self._set_state(te, x_e)
             crossed = self.watch.crossed(events.read_indicators(self.inst, self.buf)) or crossed
             if stages is not None:
@@ -499,12 +499,12 @@ class MeLoop:
 
     def _rk4(self, t0, t1, x, u, m, stages, k, req) -> np.ndarray:
         """``m`` equal pieces from ``t0`` to ``t1``: one RK4 step each (stage Jacobians into ``stages``), or
-        dopri5's error-controlled steps (``self._step``, chosen once per run)."""
+        dopri5's error-controlled steps (``self._piece_step``, chosen once per run)."""
         h = (t1 - t0) / m
         method = req.jac_method
         for s in range(m):
             J = None if stages is None or stages.jac is None else stages.jac[k, s]
-            x = self._step(t0 + s * h, h, x, u, J, method)
+            x = self._piece_step(t0 + s * h, h, x, u, J, method)
         if not math.isfinite(x.sum()):
             raise FmuError("the state became NaN or infinite", fmu=self.sys.name, time=t1)
         return x

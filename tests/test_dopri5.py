@@ -115,6 +115,16 @@ def test_gradients_need_rk4(build):
             system.linearize(tr, [0.5])
 
 
+def test_stage_jacobians_are_refused_for_adaptive_solvers(build):
+    """Only RK4 has stages: a CVode run asked for them used to hand back an unfilled buffer."""
+    with FmuSystem(build("VanDerPol")) as system:
+        t = np.linspace(0.0, 1.0, 11)
+        with pytest.raises(FalsifierError, match="needs solver 'rk4': a 'cvode' run has no RK4 stages"):
+            system.simulate({}, t, solver="cvode", record_stages=True)
+        grid = system.simulate({}, t, solver="cvode", jacobians_at=[0, 5])   # grid Jacobians: still fine
+        assert sorted(grid.info["jacobians"]) == [0, 5]
+
+
 def test_one_solver_list_for_specs_and_runtime():
     assert SPEC_SOLVERS == SOLVERS == ("rk4", "cvode", "dopri5")
 

@@ -35,6 +35,18 @@ SOLVERS = ("rk4", "cvode", "dopri5")
 CROSS_CHECK_RTOL = 1e-5
 
 
+def refuse_linearization(solver: str, stages: bool, grid: bool) -> None:
+    """Raise when a model-exchange run of ``solver`` cannot give the Jacobians asked for: the stage
+    Jacobians of the exact adjoint exist for RK4 only (a CVode run would hand back an unfilled
+    buffer), and a dopri5 run gives none (gradients stay rk4/cvode)."""
+    if stages and solver != "rk4":
+        raise FalsifierError(f"record_stages (the exact adjoint's stage Jacobians, gradients) needs solver "
+                             f"'rk4': a {solver!r} run has no RK4 stages")
+    if grid and solver == "dopri5":
+        raise FalsifierError("linearizing along a trajectory (jacobians_at, linearize, gradients) needs "
+                             "solver 'rk4' or 'cvode', not 'dopri5'")
+
+
 class SegmentReplay:
     """Re-simulates grid steps ``a..b-1`` of a run from its checkpoint at ``a`` with the stage Jacobians
     on (the ``recompute`` storage's backward pass). The checkpoint is the FMU state taken at ``a``
@@ -321,9 +333,8 @@ class FmuSystem(VariableNames):
             raise SignalError("simulation grid: expected at least two strictly increasing times")
         if solver not in SOLVERS:
             raise ValueError(f"solver {solver!r}: expected one of {', '.join(SOLVERS)}")
-        if solver == "dopri5" and (record_stages or jacobians_at is not None) and self.interface == "me":
-            raise FalsifierError("linearizing along a trajectory (gradients, record_stages, jacobians_at) "
-                                 "needs solver 'rk4' (or 'cvode'), not 'dopri5'")
+        if self.interface == "me":
+            refuse_linearization(solver, record_stages, jacobians_at is not None)
         w = self.input_matrix(inputs, times)
         written = np.array([n in (inputs or {}) for n in self.input_names], dtype=bool)
         self._written = written

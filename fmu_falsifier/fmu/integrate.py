@@ -11,7 +11,7 @@ exactly as the simulation did.
 Events follow FMI 2.0 model exchange as ``fmpy.simulate_fmu`` does (see :mod:`.events`):
 
 * time events inside a grid interval split it; state events (an event indicator changing sign)
-  are located inside the step (RK4: Brent's method on the re-run step, to
+  are located inside the step (RK4, and dopri5 on its re-run piece: Brent's method on the re-run step, to
   ``events.ROOT_RTOL``; CVode: its own root finding) and cut it there; after every integrator
   step that ends on a grid point or an event, ``fmi2CompletedIntegratorStep`` may ask for a
   step event. Each event is one event iteration; integration then continues to the grid point.

@@ -125,6 +125,14 @@ def test_stage_jacobians_are_refused_for_adaptive_solvers(build):
         assert sorted(grid.info["jacobians"]) == [0, 5]
 
 
+def test_co_simulation_ignores_the_solver(build):
+    t = np.linspace(0.0, 1.0, 11)
+    with FmuSystem(build("VanDerPolCS")) as cs:
+        a, b = cs.simulate({}, t, solver="dopri5"), cs.simulate({}, t, solver="rk4")
+    assert cs.interface == "cs" and "dopri5" not in a.info
+    assert np.array_equal(a.outputs, b.outputs)
+
+
 def test_one_solver_list_for_specs_and_runtime():
     assert SPEC_SOLVERS == SOLVERS == ("rk4", "cvode", "dopri5")
 

@@ -33,6 +33,32 @@ def spec_refs(instances: list[int], betas: list[str]) -> list[str]:
     return [f"{SPECS[i]}#{r}" for i in instances for r in betas]
 
 
+def method_variants(text: str) -> list[tuple[str, str, dict]]:
+    """``"ur,ur:corners=1,sa+gd"`` as ``(label, method, options)``; an option value is read as TOML."""
+    import tomllib
+
+    out = []
+    for item in (m for m in text.split(",") if m):
+        method, _, rest = item.partition(":")
+        opts = tomllib.loads("\n".join(rest.split(";"))) if rest else {}
+        out.append((item, method, opts))
+    return out
+
+
+def jobs_for(refs: list[str], variants: list[tuple[str, str, dict]], runs: int, budget: int, seed: int) -> list:
+    """One job per spec, method variant and run; run i has the same seed for every variant."""
+    from fmu_falsifier.budget import Budget
+    from fmu_falsifier.campaign import Job, run_seed
+    from fmu_falsifier.spec import load_spec
+
+    def resolve(ref: str, method: str) -> str:  # "spec": the spec's own [search] method
+        return load_spec(ref.partition("#")[0]).method if method == "spec" else method
+
+    return [Job(ref, resolve(ref, method), i, run_seed(seed, i), Budget(max_simulations=budget), options=opts,
+                label=label if method != "spec" else resolve(ref, method))
+            for ref in refs for label, method, opts in variants for i in range(runs)]
+
+
 def setting_label(entry: dict) -> str:
     if entry.get("solver") in ("rk4", "dopri5") and entry.get("rtol") is None:
         return f"{entry['solver']} {entry['step'] * 1e3:g} ms"
@@ -106,7 +132,10 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=50)
     ap.add_argument("--budget", type=int, default=100, help="search simulations per run")
-    ap.add_argument("--methods", default="sa,ur", help="comma list of registered methods (fmu-falsify methods)")
+    ap.add_argument("--methods", default="spec",
+                    help="comma list of registered methods, each optionally with options: ur:corners=1 "
+                         "(several options separated by ';'); 'spec' is each spec's own [search] method, "
+                         "whose [search] options apply to it")
     ap.add_argument("--instances", default="1,2")
     ap.add_argument("--requirements", default="beta_003,beta_004")
     ap.add_argument("--workers", type=int, default=2)
@@ -115,16 +144,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--doc", type=Path, help="write the table into this markdown file (between markers)")
     ap.add_argument("--summarize", action="store_true", help="print (and --doc) the table of --out; no runs")
     args = ap.parse_args(argv)
-    from fmu_falsifier.budget import Budget
-    from fmu_falsifier.campaign import make_jobs, read_results, run_campaign
+    from fmu_falsifier.campaign import read_results, run_campaign
 
     cmd = "python benchmarks/maglev_arch.py " + " ".join(argv if argv is not None else sys.argv[1:])
     t0 = time.perf_counter()
     if not args.summarize:
         fmu("Maglev")
-        jobs = make_jobs(spec_refs([int(i) for i in args.instances.split(",")], args.requirements.split(",")),
-                         [m for m in args.methods.split(",") if m], args.runs,
-                         budget=Budget(max_simulations=args.budget), base_seed=args.seed)
+        jobs = jobs_for(spec_refs([int(i) for i in args.instances.split(",")], args.requirements.split(",")),
+                        method_variants(args.methods), args.runs, args.budget, args.seed)
         result = run_campaign(jobs, args.out, workers=args.workers, resume=True)
         if result.interrupted:
             print(f"interrupted ({result.interrupted}); run the same command again to finish", file=sys.stderr)

@@ -261,9 +261,25 @@ class Parameterization:
                          else np.arange(1, k + 1) * (self._time_span(s) / (k + 1)))
         return np.concatenate(parts) if parts else np.zeros(0)
 
-    def sample(self, rng: np.random.Generator) -> np.ndarray:
-        """A uniform random ``θ`` in the box."""
-        return rng.uniform(self.lower, self.upper)
+    def sample(self, rng: np.random.Generator, corners: float = 0.0) -> np.ndarray:
+        """A uniform random ``θ`` in the box; with ``corners`` = q, each *value* entry (a start
+        value or a control-point value, not a control-point time) is instead at its lower or upper
+        bound (even odds) with probability q: q = 1 samples the vertices of the value box (Breach's
+        corner samples) with random times."""
+        theta = rng.uniform(self.lower, self.upper)
+        if corners > 0:
+            values = self.value_mask
+            at_bound = values & (rng.random(self.dimension) < corners)
+            upper = rng.random(self.dimension) < 0.5
+            theta = np.where(at_bound, np.where(upper, self.upper, self.lower), theta)
+        return theta
+
+    @property
+    def value_mask(self) -> np.ndarray:
+        """Which entries of ``θ`` are values (start values, control-point values), not times."""
+        mask = np.zeros(self.dimension, dtype=bool)
+        mask[: len(self.initial.ranges) + sum(self.counts)] = True
+        return mask
 
     def clip(self, theta: np.ndarray) -> np.ndarray:
         return np.clip(theta, self.lower, self.upper)

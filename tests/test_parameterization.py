@@ -176,3 +176,30 @@ def test_parameter_differences_of_a_hold_value_are_its_piece() -> None:
     flat = Parameterization(InputSpace((InputRange("u", 1.0, 1.0),), np.arange(5.0)),
                             shapes=(ControlPoints("hold", 1),))
     assert parameter_differences(flat, flat.nominal()) == []
+
+
+def test_corner_samples_put_values_at_their_bounds_and_leave_times_free() -> None:
+    initial = InitialSpace((InputRange("x", -2.0, 2.0, 0.0),))
+    par = Parameterization(SC, initial, shapes=(PAPER_STEAM_CONDENSER,))
+    rng = np.random.default_rng(3)
+    thetas = np.array([par.sample(rng, corners=1.0) for _ in range(200)])
+    values = par.value_mask
+    assert values.sum() == 1 + 12 and not values[1 + 12:].any()         # x0 and the 12 levels, not the times
+    lo, hi = par.lower[values], par.upper[values]
+    at = (thetas[:, values] == lo) | (thetas[:, values] == hi)
+    assert at.all()                                                      # every value is at a bound
+    assert 0.35 < (thetas[:, values] == hi).mean() < 0.65                # both bounds, even odds
+    times = thetas[:, ~values]
+    assert ((times > par.lower[~values]) & (times < par.upper[~values])).all()   # times stay uniform
+    half = np.array([par.sample(rng, corners=0.5) for _ in range(400)])[:, values]
+    share = ((half == lo) | (half == hi)).mean()
+    assert 0.42 < share < 0.58                                           # about half the values at a bound
+    assert not ((par.sample(rng)[values] == lo) | (par.sample(rng)[values] == hi)).any()
+
+
+def test_uniform_random_refuses_a_corner_probability_outside_0_1() -> None:
+    from fmu_falsifier.search.registry import StrategyError, make_strategy
+
+    assert make_strategy("ur", corners=1.0).sampler.corners == 1.0
+    with pytest.raises(StrategyError, match="corners must be a probability"):
+        make_strategy("ur", corners=1.5)

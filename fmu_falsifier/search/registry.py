@@ -3,7 +3,8 @@
 ======== =====================================================================================
 name     strategy
 ======== =====================================================================================
-ur       uniform random sampling of the parameterized inputs
+ur       uniform random sampling of the parameterized inputs (``corners = q``: each value at a
+         random bound of its range with probability q, Breach's corner samples at q = 1)
 sa       simulated annealing (S-TaLiRo's SA_Taliro: hit-and-run proposals, adaptive beta/step)
 cmaes    CMA-ES (``cma``) on the unit box of the parameters, with IPOP restarts
 nm       Nelder–Mead (``scipy.optimize.minimize``) with random restarts

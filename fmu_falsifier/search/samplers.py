@@ -41,21 +41,31 @@ def _finite(ev: Evaluation) -> bool:
 
 @dataclass(frozen=True)
 class UniformRandom(Sampler):
-    """Independent uniform samples of ``θ`` in its box (S-TaLiRo's UR)."""
+    """Independent uniform samples of ``θ`` in its box (S-TaLiRo's UR).
+
+    ``corners`` = q puts each value entry (start values, control-point values; not times) at a
+    random bound of its range with probability q (:meth:`Parameterization.sample`): extreme,
+    fast-switching inputs excite a closed loop most, which is why Breach samples corners first.
+    """
 
     parameterization: ParameterizationLike = None
+    corners: float = 0.0
     name = "ur"
 
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.corners <= 1.0:
+            raise ValueError(f"corners must be a probability in [0, 1], got {self.corners!r}")
+
     def start(self, ctx: SearchContext) -> SamplerState:
-        return _URState(_bound(self.parameterization, ctx), ctx.rng)
+        return _URState(_bound(self.parameterization, ctx), ctx.rng, self.corners)
 
 
 class _URState(SamplerState):
-    def __init__(self, par: Parameterization, rng: np.random.Generator) -> None:
-        self.par, self.rng = par, rng
+    def __init__(self, par: Parameterization, rng: np.random.Generator, corners: float = 0.0) -> None:
+        self.par, self.rng, self.corners = par, rng, corners
 
     def ask(self) -> Candidate:
-        return self.par.candidate(self.par.sample(self.rng), origin="ur")
+        return self.par.candidate(self.par.sample(self.rng, self.corners), origin="ur")
 
     def tell(self, candidate: Candidate, evaluation: Evaluation) -> None:
         pass

@@ -116,6 +116,87 @@ def rows_table(rows: list[dict], budget: int) -> str:
     return "\n".join(lines)
 
 
+# -- which inputs are violated at all: the class study ------------------------------------------------
+
+#: instance 1: 13 pieces (12 steps at least 3 s apart, random times) with levels drawn by class;
+#: instance 2: the 3 fixed pieces
+CLASSES = {1: ("uniform", "vertex", "alt", "altlow", "lowbias", "edges"),
+           2: ("corner", "uniform", "low", "hilo", "edges")}
+
+
+def class_member(instance: int, kind: str, seed: int, n: int):
+    """The input ``w`` (1 x n on the 0.01 s grid) of member ``seed`` of class ``kind``."""
+    import itertools
+
+    import numpy as np
+
+    from fmu_falsifier.search.family import PiecewiseConstant
+
+    if instance == 1:
+        rng = np.random.default_rng(1000 + seed)
+        gaps = np.sort(rng.integers(0, 37 * 100 - 12 * 300 + 1, 12)) + 300 * np.arange(1, 13)
+        fam, k = PiecewiseConstant(np.concatenate([[0], gaps]).astype(int), n), 13
+        v = {"uniform": lambda: rng.uniform(1, 3, k),
+             "vertex": lambda: rng.choice([1.0, 3.0], k),
+             "alt": lambda: np.where(np.arange(k) % 2 == seed % 2, 3.0, 1.0),
+             "altlow": lambda: np.where(np.arange(k) % 2 == seed % 2, rng.uniform(2, 3, k), rng.uniform(1, 1.05, k)),
+             "lowbias": lambda: np.where(rng.random(k) < 0.5, 1.0, rng.uniform(1, 3, k)),
+             "edges": lambda: np.where(rng.random(k) < 0.5, rng.choice([1.0, 3.0], k), rng.uniform(1, 3, k)),
+             }[kind]()
+    else:
+        rng = np.random.default_rng(2000 + seed)
+        fam = PiecewiseConstant(np.round(np.arange(3) * (40 / 3) / 0.01).astype(int), n)
+        v = {"corner": lambda: np.array(list(itertools.product([1.0, 3.0], repeat=3))[seed % 8]),
+             "uniform": lambda: rng.uniform(1, 3, 3),
+             "low": lambda: rng.uniform(1, 1.1, 3),
+             "hilo": lambda: np.where(rng.random(3) < 0.5, 3.0, rng.uniform(1, 1.1, 3)),
+             "edges": lambda: np.where(rng.random(3) < 0.5, rng.choice([1.0, 3.0], 3), rng.uniform(1, 3, 3)),
+             }[kind]()
+    return fam.lift(v[None, :])
+
+
+_PROBLEM = None
+
+
+def class_job(job: tuple[int, str, int]) -> dict:
+    """Member ``seed`` of class ``kind`` under the search's RK4 and the benchmark's dopri5 at 1 ms."""
+    global _PROBLEM
+    from fmu_falsifier.problem import Candidate, SimulationOptions
+    from fmu_falsifier.spec import load_spec
+
+    instance, kind, seed = job
+    if _PROBLEM is None:
+        _PROBLEM = load_spec(SPECS[1]).problem("beta_003")
+    p = _PROBLEM
+    w = class_member(instance, kind, seed, len(p.times))
+    settings = {"rk4": SimulationOptions(),
+                "dp5": SimulationOptions(solver="dopri5", rtol=1e-3, atol=1e-6, substeps=10)}
+    return {"instance": instance, "kind": kind, "seed": seed,
+            **{k: p.evaluate(Candidate(p.initial.nominal(), w), options=o).value for k, o in settings.items()}}
+
+
+def class_study(count: int, workers: int) -> str:
+    """How often a member of each input class is violated (beta = 0.03), and through the search's
+    pipeline: RK4 on the grid below the near-miss margin 0.005, then violated under dopri5 at 1 ms."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    import numpy as np
+
+    jobs = [(i, k, s) for i in (1, 2) for k in CLASSES[i] for s in range(8 if k == "corner" else count)]
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        res = list(pool.map(class_job, jobs, chunksize=1))
+    lines = ["| instance | class | members | RK4 < 0 | RK4 < 0.005 | dopri5 1 ms < 0 | RK4 < 0.005 and dopri5 < 0 "
+             "| median RK4 | median dopri5 |", "|" + "---|" * 9]
+    for i in (1, 2):
+        for k in CLASSES[i]:
+            rr = [r for r in res if r["instance"] == i and r["kind"] == k]
+            a, b = np.array([r["rk4"] for r in rr]), np.array([r["dp5"] for r in rr])
+            lines.append(f"| {i} | {k} | {len(rr)} | {np.mean(a < 0):.2f} | {np.mean(a < 0.005):.2f} | "
+                         f"{np.mean(b < 0):.2f} | {np.mean((a < 0.005) & (b < 0)):.2f} | {np.median(a):+.4f} | "
+                         f"{np.median(b):+.4f} |")
+    return "\n".join(lines)
+
+
 def write_doc(path: Path, text: str, command: str, seconds: float) -> None:
     """Replace the block between the arch-campaign markers of ``path`` (or append it)."""
     wall = f" ({seconds / 60:.0f} min wall)" if seconds else ""
@@ -143,7 +224,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=ROOT / "out" / "maglev_arch")
     ap.add_argument("--doc", type=Path, help="write the table into this markdown file (between markers)")
     ap.add_argument("--summarize", action="store_true", help="print (and --doc) the table of --out; no runs")
+    ap.add_argument("--classes", type=int, metavar="N",
+                    help="print how often N members of each input class are violated, and exit")
     args = ap.parse_args(argv)
+    if args.classes:
+        fmu("Maglev")
+        print(class_study(args.classes, args.workers))
+        return 0
     from fmu_falsifier.campaign import read_results, run_campaign
 
     cmd = "python benchmarks/maglev_arch.py " + " ".join(argv if argv is not None else sys.argv[1:])

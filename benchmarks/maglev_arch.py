@@ -82,9 +82,11 @@ def rows_table(rows: list[dict], budget: int) -> str:
             if setting_label(e) not in labels:
                 labels.append(setting_label(e))
     head = ["instance", "beta", "method", f"falsified ({labels[0] if labels else 'primary'})",
-            "median simulations", "mean simulations", "robust (all settings)",
+            "median simulations", "mean simulations", "median simulations + confirmations",
+            "robust (all settings)",
             *[f"holds under {lab}" for lab in labels[1:]],
-            "confirmation simulations (all runs)", "median best robustness", "s / run"]
+            "confirmation simulations (all runs)", "median robustness of the counterexamples there",
+            "median best search robustness (runs not falsified)", "s / run"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
 
     def med(v: list[float]) -> str:
@@ -98,21 +100,25 @@ def rows_table(rows: list[dict], budget: int) -> str:
         for lab in labels[1:]:
             held.append(sum(1 for r in hit for e in r.get("confirmations") or []
                             if setting_label(e) == lab and e.get("holds") is True))
-        best = [r["robustness"] for r in ok if r.get("robustness") is not None]
+        there = [r["confirmed_robustness"] for r in hit if r.get("confirmed_robustness") is not None]
+        best = [r["robustness"] for r in ok if not r.get("falsified") and r.get("robustness") is not None]
         cells = [str(inst), f"{REQUIREMENTS.get(req, req)}", method, f"{len(hit)}/{len(ok)}", med(sims),
                  f"{statistics.fmean(sims):.1f}" if sims else "–",
+                 med([r["simulations"] + (r.get("confirmation_simulations") or 0) for r in hit]),
                  f"{sum(holds_everywhere(r) for r in hit)}/{len(hit)}", *[f"{h}/{len(hit)}" for h in held],
                  str(sum(r.get("confirmation_simulations") or 0 for r in ok)),
+                 f"{statistics.median(there):+.4f}" if there else "–",
                  f"{statistics.median(best):+.4f}" if best else "–",
                  f"{statistics.fmean(r['wall_seconds'] for r in ok):.1f}" if ok else "–"]
         if len(ok) < len(rs):
             cells[3] += f" ({len(rs) - len(ok)} errors)"
         lines.append("| " + " | ".join(cells) + " |")
     lines.append(f"\nBudget {budget} search simulations (RK4 on the 0.01 s grid) per run; a run that does not "
-                 "falsify spends all of it. `falsified` counts the runs whose counterexample holds under the "
-                 "spec's first confirmation setting; the re-simulations under the confirmation settings (of "
-                 "every negative the search met, confirmed or not) are counted apart from the search's "
-                 "simulations.")
+                 "falsify spends all of it. `falsified` counts the runs whose counterexample is violated under "
+                 "the spec's first confirmation setting (the benchmark's simulator); `robust` those violated "
+                 "under every setting of the ensemble. The re-simulations under the confirmation settings (of "
+                 "every negative and every near miss the search met, confirmed or not) are counted apart from "
+                 "the search's simulations, and their sum is given too.")
     return "\n".join(lines)
 
 

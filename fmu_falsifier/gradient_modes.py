@@ -122,12 +122,17 @@ def perturbation_resumes(problem: Problem) -> str | None:
 
 def auto_mode(problem: Problem) -> str:
     """What ``GradientDescent(mode="auto")`` uses on ``problem``: ``"perturbation"`` for a
-    co-simulation FMU (no adjoint; it needs an input parameterization); ``"sampled"`` when its FMU
-    has discrete states and the gradient through their updates can be had
-    (:func:`sampled_unavailable`), else ``"discrete"``, with :func:`warn_held_frozen`'s warning when
-    the user could change it."""
+    co-simulation FMU (no adjoint; it needs an input parameterization); ``"continuous"`` (the
+    costate ODE on grid Jacobians) when the search simulates with CVode, which has no RK4 stages
+    to differentiate; ``"sampled"`` when its FMU has discrete states and the gradient through their
+    updates can be had (:func:`sampled_unavailable`), else ``"discrete"``, with
+    :func:`warn_held_frozen`'s warning when the user could change it."""
     if problem.system.interface == "cs":
         return PERTURBATION
+    if problem.options.solver == "cvode":
+        policy = discrete_state_policy(problem)
+        warn_held_frozen(problem, policy, "the local search", stacklevel=3)
+        return "continuous"
     policy = discrete_state_policy(problem)
     warn_held_frozen(problem, policy, "the local search", stacklevel=3)
     return policy.mode

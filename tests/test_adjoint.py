@@ -76,3 +76,22 @@ def test_continuous_gradient_close(name, request):
     problem = request.getfixturevalue(name)
     r = check_gradient(problem, wavy(problem, 0.5), mode="continuous", cost="distance", samples=40)
     assert r.cosine >= 0.95, r
+
+
+def test_a_cvode_search_descends_with_the_continuous_adjoint(linear):
+    """CVode has no RK4 stages: GradientDescent(mode="auto") takes the costate ODE on grid
+    Jacobians, whose gradient agrees with differences of the CVode simulation, and descends."""
+    import dataclasses
+
+    from fmu_falsifier.budget import Budget
+    from fmu_falsifier.search.base import falsify
+    from fmu_falsifier.search.gradient import GradientDescent
+
+    cv = dataclasses.replace(linear, options=dataclasses.replace(linear.options, solver="cvode", rtol=1e-10,
+                                                                  atol=1e-12))
+    assert GradientDescent().resolved(cv).mode == "continuous"
+    r = check_gradient(cv, wavy(cv, 0.5), mode="continuous", cost="distance", samples=40)
+    assert r.cosine >= 0.95, r
+    res = falsify(cv, search=GradientDescent(max_iterations=5), budget=Budget(max_simulations=12), seed=0)
+    values = [h.value for h in res.history]
+    assert res.linearizations >= 1 and min(values) < values[0]

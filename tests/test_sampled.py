@@ -277,10 +277,11 @@ def test_auto_mode_picks_the_sampled_gradient_for_discrete_states(maglev, fmu_pa
         assert GradientDescent().resolved(lp).mode == "discrete"
     finally:
         linear.close()
-    # with a solver the sampled gradient cannot differentiate, auto falls back and says so
+    # with a solver the sampled gradient cannot differentiate, auto falls back and says so: CVode
+    # has no RK4 stages, so the costate ODE on grid Jacobians, with the discrete states frozen
     cv = dataclasses.replace(problem, options=dataclasses.replace(problem.options, solver="cvode"))
     with pytest.warns(UserWarning, match="discrete states .* frozen"):
-        assert GradientDescent().resolved(cv).mode == "discrete"
+        assert GradientDescent().resolved(cv).mode == "continuous"
 
 
 def test_auto_mode_holds_unsettable_discrete_states_frozen(fmu_path):

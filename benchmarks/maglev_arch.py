@@ -126,18 +126,28 @@ def rows_table(rows: list[dict], budget: int) -> str:
 
 #: instance 1: 13 pieces (12 steps at least 3 s apart, random times) with levels drawn by class;
 #: instance 2: the 3 fixed pieces
-CLASSES = {1: ("uniform", "vertex", "alt", "altlow", "lowbias", "edges"),
-           2: ("corner", "uniform", "low", "hilo", "edges")}
+CLASSES = {1: ("uniform", "vertex", "alt", "altlow", "lowbias", "edges", "vjit", "altjit", "spec"),
+           2: ("corner", "uniform", "low", "hilo", "edges", "spec")}
 
 
 def class_member(instance: int, kind: str, seed: int, n: int):
-    """The input ``w`` (1 x n on the 0.01 s grid) of member ``seed`` of class ``kind``."""
+    """The input ``w`` (1 x n on the 0.01 s grid) of member ``seed`` of class ``kind``; ``spec``: what
+    the spec's own sampler draws (its method's options: the corner samples of ``ur``)."""
     import itertools
 
     import numpy as np
 
     from fmu_falsifier.search.family import PiecewiseConstant
 
+    if kind == "spec":
+        from fmu_falsifier.campaign import load_problem
+        from fmu_falsifier.parameterization import as_scheme, bind
+
+        setup = load_problem(f"{SPECS[instance]}#beta_003")
+        opts = setup.options_for(setup.method or "", {})
+        par = bind(as_scheme(opts["parameterization"]), setup.problem)
+        how = {k: opts[k] for k in ("corners", "spread", "alternate") if k in opts}
+        return par.candidate(par.sample(np.random.default_rng(3000 + seed), **how)).w
     if instance == 1:
         rng = np.random.default_rng(1000 + seed)
         gaps = np.sort(rng.integers(0, 37 * 100 - 12 * 300 + 1, 12)) + 300 * np.arange(1, 13)
@@ -148,6 +158,9 @@ def class_member(instance: int, kind: str, seed: int, n: int):
              "altlow": lambda: np.where(np.arange(k) % 2 == seed % 2, rng.uniform(2, 3, k), rng.uniform(1, 1.05, k)),
              "lowbias": lambda: np.where(rng.random(k) < 0.5, 1.0, rng.uniform(1, 3, k)),
              "edges": lambda: np.where(rng.random(k) < 0.5, rng.choice([1.0, 3.0], k), rng.uniform(1, 3, k)),
+             "vjit": lambda: np.where(rng.random(k) < 0.5, 3.0 - 0.1 * rng.random(k), 1.0 + 0.1 * rng.random(k)),
+             "altjit": lambda: np.where(np.arange(k) % 2 == seed % 2, 3.0 - 0.1 * rng.random(k),
+                                        1.0 + 0.1 * rng.random(k)),
              }[kind]()
     else:
         rng = np.random.default_rng(2000 + seed)

@@ -261,18 +261,32 @@ class Parameterization:
                          else np.arange(1, k + 1) * (self._time_span(s) / (k + 1)))
         return np.concatenate(parts) if parts else np.zeros(0)
 
-    def sample(self, rng: np.random.Generator, corners: float = 0.0) -> np.ndarray:
-        """A uniform random ``θ`` in the box; with ``corners`` = q, each *value* entry (a start
-        value or a control-point value, not a control-point time) is instead at its lower or upper
-        bound (even odds) with probability q: q = 1 samples the vertices of the value box (Breach's
-        corner samples) with random times."""
+    def sample(self, rng: np.random.Generator, corners: float = 0.0, spread: float = 0.0,
+               alternate: bool = False) -> np.ndarray:
+        """A uniform random ``θ`` in the box, or one near its corners.
+
+        With ``corners`` = q each *value* entry (a start value or a control-point value, not a
+        control-point time) is instead near its lower or upper bound (even odds) with probability
+        q: within ``spread`` (a fraction of its range) of that bound, uniformly, or exactly at it
+        when ``spread`` is 0. q = 1 samples the vertices of the value box with random times
+        (Breach's corner samples). ``alternate``: the control-point values of each input take the
+        two ends in turn from a random first one, a random-phase square wave at the fastest
+        switching the parameterization allows (the binary excitation signal of system
+        identification); the spread makes each switch a fresh start for a sensitive loop.
+        """
         theta = rng.uniform(self.lower, self.upper)
-        if corners > 0:
-            values = self.value_mask
-            at_bound = values & (rng.random(self.dimension) < corners)
-            upper = rng.random(self.dimension) < 0.5
-            theta = np.where(at_bound, np.where(upper, self.upper, self.lower), theta)
-        return theta
+        if corners <= 0:
+            return theta
+        lo, hi = self.lower, self.upper
+        at_bound = self.value_mask & (rng.random(self.dimension) < corners)
+        upper = rng.random(self.dimension) < 0.5
+        if alternate:
+            pos = len(self.initial.ranges)
+            for c in self.counts:
+                upper[pos:pos + c] = (np.arange(c) + int(rng.integers(2))) % 2 == 1
+                pos += c
+        inward = spread * (hi - lo) * rng.random(self.dimension) if spread else 0.0
+        return np.where(at_bound, np.where(upper, hi - inward, lo + inward), theta)
 
     @property
     def value_mask(self) -> np.ndarray:

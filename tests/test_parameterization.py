@@ -203,3 +203,29 @@ def test_uniform_random_refuses_a_corner_probability_outside_0_1() -> None:
     assert make_strategy("ur", corners=1.0).sampler.corners == 1.0
     with pytest.raises(StrategyError, match="corners must be a probability"):
         make_strategy("ur", corners=1.5)
+
+
+def test_alternating_corner_samples_are_a_random_phase_square_wave_near_the_bounds() -> None:
+    par = Parameterization(SC, shapes=(PAPER_STEAM_CONDENSER,))
+    rng = np.random.default_rng(5)
+    lo, hi = 3.99, 4.01
+    phases = set()
+    for _ in range(100):
+        theta = par.sample(rng, corners=1.0, spread=0.1, alternate=True)
+        levels = theta[:12]
+        high = levels > 4.0
+        assert (high[1:] != high[:-1]).all()                        # the ends in turn
+        phases.add(bool(high[0]))
+        assert (levels[high] >= hi - 0.1 * (hi - lo)).all() and (levels[high] <= hi).all()
+        assert (levels[~high] <= lo + 0.1 * (hi - lo)).all() and (levels[~high] >= lo).all()
+        assert len(np.unique(levels)) == 12                         # each switch lands somewhere new
+    assert phases == {True, False}                                  # a random first end
+
+
+def test_corner_options_are_checked() -> None:
+    from fmu_falsifier.search.registry import StrategyError, make_strategy
+
+    with pytest.raises(StrategyError, match="spread must be"):
+        make_strategy("ur", corners=1.0, spread=2.0)
+    with pytest.raises(StrategyError, match="need corners > 0"):
+        make_strategy("ur", alternate=True)

@@ -43,29 +43,38 @@ def _finite(ev: Evaluation) -> bool:
 class UniformRandom(Sampler):
     """Independent uniform samples of ``θ`` in its box (S-TaLiRo's UR).
 
-    ``corners`` = q puts each value entry (start values, control-point values; not times) at a
-    random bound of its range with probability q (:meth:`Parameterization.sample`): extreme,
-    fast-switching inputs excite a closed loop most, which is why Breach samples corners first.
+    ``corners`` = q puts each value entry (start values, control-point values; not times) near a
+    random bound of its range with probability q, within ``spread`` (a fraction of the range) of
+    it; ``alternate`` makes consecutive control points of an input take the two ends in turn
+    (:meth:`Parameterization.sample`). Extreme, fast-switching inputs excite a closed loop most,
+    which is why Breach samples corners first.
     """
 
     parameterization: ParameterizationLike = None
     corners: float = 0.0
+    spread: float = 0.0
+    alternate: bool = False
     name = "ur"
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.corners <= 1.0:
             raise ValueError(f"corners must be a probability in [0, 1], got {self.corners!r}")
+        if not 0.0 <= self.spread <= 1.0:
+            raise ValueError(f"spread must be a fraction of the range in [0, 1], got {self.spread!r}")
+        if (self.spread or self.alternate) and not self.corners:
+            raise ValueError("spread and alternate shape the corner samples: they need corners > 0")
 
     def start(self, ctx: SearchContext) -> SamplerState:
-        return _URState(_bound(self.parameterization, ctx), ctx.rng, self.corners)
+        return _URState(_bound(self.parameterization, ctx), ctx.rng, self)
 
 
 class _URState(SamplerState):
-    def __init__(self, par: Parameterization, rng: np.random.Generator, corners: float = 0.0) -> None:
-        self.par, self.rng, self.corners = par, rng, corners
+    def __init__(self, par: Parameterization, rng: np.random.Generator, how: UniformRandom) -> None:
+        self.par, self.rng, self.how = par, rng, how
 
     def ask(self) -> Candidate:
-        return self.par.candidate(self.par.sample(self.rng, self.corners), origin="ur")
+        h = self.how
+        return self.par.candidate(self.par.sample(self.rng, h.corners, h.spread, h.alternate), origin="ur")
 
     def tell(self, candidate: Candidate, evaluation: Evaluation) -> None:
         pass

@@ -213,6 +213,17 @@ def class_study(count: int, workers: int) -> str:
             lines.append(f"| {i} | {k} | {len(rr)} | {np.mean(a < 0):.2f} | {np.mean(a < 0.005):.2f} | "
                          f"{np.mean(b < 0):.2f} | {np.mean((a < 0.005) & (b < 0)):.2f} | {np.median(a):+.4f} | "
                          f"{np.median(b):+.4f} |")
+    a = np.array([r["rk4"] for r in res])
+    b = np.array([r["dp5"] for r in res])
+    within = []  # RK4 and dopri5 centred per class: what the two share inside a class
+    for i in (1, 2):
+        for k in CLASSES[i]:
+            sel = np.array([r["instance"] == i and r["kind"] == k for r in res])
+            within.append((a[sel] - a[sel].mean(), b[sel] - b[sel].mean()))
+    wa, wb = (np.concatenate(x) for x in zip(*within, strict=True))
+    lines.append(f"\nOver all {len(res)} members: correlation of RK4 and dopri5 {np.corrcoef(a, b)[0, 1]:.2f}; "
+                 f"within a class (each centred on its own mean) {np.corrcoef(wa, wb)[0, 1]:.2f}; standard "
+                 f"deviation of RK4 minus dopri5 {np.std(a - b):.4f}.")
     return "\n".join(lines)
 
 

@@ -67,9 +67,12 @@ def setting_label(entry: dict) -> str:
     return f"{entry.get('solver')} rtol {entry.get('rtol'):g}"
 
 
-def rows_table(rows: list[dict], budget: int) -> str:
+def rows_table(rows: list[dict]) -> str:
     """The campaign table: per instance, beta and method, by benchmark-setting and by robust verdict."""
     from fmu_falsifier.campaign.store import holds_everywhere
+
+    budgets = sorted({(r.get("budget") or {}).get("max_simulations") for r in rows} - {None})
+    budget = "/".join(str(b) for b in budgets) or "?"
 
     groups: dict[tuple[int, str, str], list[dict]] = {}
     for r in rows:
@@ -274,7 +277,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"interrupted ({result.interrupted}); run the same command again to finish", file=sys.stderr)
     rows = read_results(args.out / "results.jsonl")
     seconds = sum(r.get("wall_seconds") or 0.0 for r in rows) / max(1, args.workers)
-    text = rows_table(rows, args.budget)
+    text = rows_table(rows)
     print(text)
     if args.doc:
         write_doc(args.doc, text, cmd, seconds if args.summarize else time.perf_counter() - t0)

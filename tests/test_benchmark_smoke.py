@@ -1,0 +1,57 @@
+"""Small runs of the Maglev benchmark scripts, so that what docs/results-maglev.md quotes keeps running.
+
+The real figures come from the full runs (``python benchmarks/maglev_arch.py --runs 50``); here each
+script runs once, in a subprocess, on the FMUs the test session built.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="module")
+def maglev_built(shipped_fmus: Path) -> Path:
+    """The shipped specs point to fmus/build/Maglev.fmu."""
+    path = shipped_fmus / "Maglev.fmu"
+    assert path.exists(), path
+    return path
+
+
+def script(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    return subprocess.run([sys.executable, *args], cwd=ROOT, env=env, capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def test_the_arch_campaign_runs_the_shipped_spec_and_counts_by_the_benchmark_setting(maglev_built, tmp_path):
+    out = tmp_path / "arch"
+    done = script("benchmarks/maglev_arch.py", "--runs", "1", "--budget", "10", "--instances", "1",
+                  "--requirements", "beta_003", "--workers", "1", "--out", str(out))
+    assert done.returncode == 0, done.stderr
+    (row,) = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
+    assert row["status"] == "ok" and row["method"] == "ur" and row["simulations"] <= 10
+    entries = row["confirmations"]
+    if row["falsified"]:   # the verdict is the first setting's: the benchmark's dopri5 at 1 ms
+        assert entries[0]["solver"] == "dopri5" and entries[0]["step"] == pytest.approx(0.001)
+        assert entries[0]["holds"] is True and row["confirmed_robustness"] < 0
+        assert [e["solver"] for e in entries] == ["dopri5", "cvode", "rk4"]
+    falsified = f"{int(row['falsified'])}/1"
+    assert f"| 1 | 0.03 | ur | {falsified} |" in done.stdout
+    again = script("benchmarks/maglev_arch.py", "--summarize", "--out", str(out))
+    assert again.returncode == 0 and again.stdout == done.stdout     # the table is made from the file
+
+
+def test_the_class_study_prints_a_row_per_class(maglev_built):
+    done = script("benchmarks/maglev_arch.py", "--classes", "1", "--workers", "1")
+    assert done.returncode == 0, done.stderr
+    rows = [line for line in done.stdout.splitlines() if line.startswith("| 1 |") or line.startswith("| 2 |")]
+    assert len(rows) == 9 + 6
+    assert "correlation of RK4 and dopri5" in done.stdout

@@ -47,3 +47,17 @@ def best_of(f, repeat: int = 5) -> float:
         f()
         best = min(best, time.perf_counter() - t0)
     return best
+
+
+def write_block(path: Path, marker: str, text: str, command: str, seconds: float) -> None:
+    """Replace the block between ``<!-- MARKER:start -->`` and ``<!-- MARKER:end -->`` of ``path``
+    (or append it) with the command that made ``text``, its wall time and ``text``."""
+    start, end = f"<!-- {marker}:start -->", f"<!-- {marker}:end -->"
+    wall = f" ({seconds / 60:.0f} min wall)" if seconds else ""
+    block = f"{start}\n\n`{command}`{wall}:\n\n{text}\n\n{end}"
+    doc = path.read_text() if path.exists() else ""
+    if start in doc and end in doc:
+        doc = doc[: doc.index(start)] + block + doc[doc.index(end) + len(end):]
+    else:
+        doc = doc.rstrip() + "\n\n" + block + "\n"
+    path.write_text(doc)

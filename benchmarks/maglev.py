@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import fmu, grid  # noqa: E402
+from _common import fmu, grid, write_block  # noqa: E402
 
 T, DT, MIN_GAP, LAST = 40.0, 0.01, 3.0, 37.0
 BETAS = (0.03, 0.04)
@@ -484,16 +484,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def write_doc(path: Path, text: str, command: str, seconds: float) -> None:
-    """Replace the block between the campaign markers of ``path`` (or append it)."""
-    start, end = "<!-- campaign:start -->", "<!-- campaign:end -->"
-    wall = f" ({seconds / 60:.0f} min wall)" if seconds else ""
-    block = f"{start}\n\n`{command}`{wall}:\n\n{text}\n\n{end}"
-    doc = path.read_text() if path.exists() else ""
-    if start in doc and end in doc:
-        doc = doc[: doc.index(start)] + block + doc[doc.index(end) + len(end):]
-    else:
-        doc = doc.rstrip() + "\n\n" + block + "\n"
-    path.write_text(doc)
+    """Replace the campaign block of ``path`` (or append it)."""
+    write_block(path, "campaign", text, command, seconds)
 
 
 if __name__ == "__main__":

@@ -22,11 +22,10 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import ROOT, fmu  # noqa: E402
+from _common import ROOT, fmu, write_block  # noqa: E402
 
 SPECS = {1: ROOT / "specs" / "maglev_arch1.toml", 2: ROOT / "specs" / "maglev_arch2.toml"}
 REQUIREMENTS = {"beta_003": 0.03, "beta_004": 0.04}
-START, END = "<!-- arch-campaign:start -->", "<!-- arch-campaign:end -->"
 
 
 def spec_refs(instances: list[int], betas: list[str]) -> list[str]:
@@ -231,15 +230,8 @@ def class_study(count: int, workers: int) -> str:
 
 
 def write_doc(path: Path, text: str, command: str, seconds: float) -> None:
-    """Replace the block between the arch-campaign markers of ``path`` (or append it)."""
-    wall = f" ({seconds / 60:.0f} min wall)" if seconds else ""
-    block = f"{START}\n\n`{command}`{wall}:\n\n{text}\n\n{END}"
-    doc = path.read_text() if path.exists() else ""
-    if START in doc and END in doc:
-        doc = doc[: doc.index(START)] + block + doc[doc.index(END) + len(END):]
-    else:
-        doc = doc.rstrip() + "\n\n" + block + "\n"
-    path.write_text(doc)
+    """Replace the arch-campaign block of ``path`` (or append it)."""
+    write_block(path, "arch-campaign", text, command, seconds)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -101,11 +101,9 @@ def test_a_near_miss_that_the_primary_rejects_costs_one_confirmation(setup) -> N
     assert raised is None and ctx.counters.confirmations == 1     # the primary only: it was not violated
 
 
-@pytest.mark.parametrize("value, expected", [("-0.1", "finite number >= 0"), ('"big"', "finite number >= 0"),
-                                             ("true", "finite number >= 0")])
-def test_a_bad_margin_in_a_spec_is_named(fmu_path, tmp_path, value, expected) -> None:
-    text = f"""
-fmu = "{fmu_path('LinearTest')}"
+def spec_text(fmu: str, margin: str) -> str:
+    return f"""
+fmu = "{fmu}"
 horizon = 5.0
 grid = 0.5
 [inputs.u1]
@@ -114,23 +112,16 @@ range = [0.0, 1.0]
 formula = "always (y1 < 10)"
 [search]
 method = "ur"
-confirm_below = {value}
+confirm_below = {margin}
 """
-    with pytest.raises(SpecError, match=r"confirm_below.*" + expected):
-        load_spec_text(text, tmp_path / "s.toml")
+
+
+@pytest.mark.parametrize("value", ["-0.1", '"big"', "true", "inf"])
+def test_a_bad_margin_in_a_spec_is_named(fmu_path, tmp_path, value) -> None:
+    with pytest.raises(SpecError, match=r"confirm_below.*finite number >= 0"):
+        load_spec_text(spec_text(fmu_path("LinearTest"), value), tmp_path / "s.toml")
 
 
 def test_a_spec_margin_reaches_the_problem(fmu_path, tmp_path) -> None:
-    text = f"""
-fmu = "{fmu_path('LinearTest')}"
-horizon = 5.0
-grid = 0.5
-[inputs.u1]
-range = [0.0, 1.0]
-[requirements.r]
-formula = "always (y1 < 10)"
-[search]
-method = "ur"
-confirm_below = 0.01
-"""
-    assert load_spec_text(text, tmp_path / "s.toml").problem().confirm_below == 0.01
+    spec = load_spec_text(spec_text(fmu_path("LinearTest"), "0.01"), tmp_path / "s.toml")
+    assert spec.problem().confirm_below == 0.01

@@ -207,25 +207,18 @@ def class_study(count: int, workers: int) -> str:
     with ProcessPoolExecutor(max_workers=workers) as pool:
         res = list(pool.map(class_job, jobs, chunksize=1))
     lines = ["| instance | class | members | RK4 < 0 | RK4 < 0.005 | dopri5 1 ms < 0 | RK4 < 0.005 and dopri5 < 0 "
-             "| median RK4 | median dopri5 |", "|" + "---|" * 9]
+             "| median RK4 | median dopri5 | correlation RK4 / dopri5 |", "|" + "---|" * 10]
     for i in (1, 2):
         for k in CLASSES[i]:
             rr = [r for r in res if r["instance"] == i and r["kind"] == k]
             a, b = np.array([r["rk4"] for r in rr]), np.array([r["dp5"] for r in rr])
             lines.append(f"| {i} | {k} | {len(rr)} | {np.mean(a < 0):.2f} | {np.mean(a < 0.005):.2f} | "
                          f"{np.mean(b < 0):.2f} | {np.mean((a < 0.005) & (b < 0)):.2f} | {np.median(a):+.4f} | "
-                         f"{np.median(b):+.4f} |")
+                         f"{np.median(b):+.4f} | {np.corrcoef(a, b)[0, 1]:+.2f} |")
     a = np.array([r["rk4"] for r in res])
     b = np.array([r["dp5"] for r in res])
-    within = []  # RK4 and dopri5 centred per class: what the two share inside a class
-    for i in (1, 2):
-        for k in CLASSES[i]:
-            sel = np.array([r["instance"] == i and r["kind"] == k for r in res])
-            within.append((a[sel] - a[sel].mean(), b[sel] - b[sel].mean()))
-    wa, wb = (np.concatenate(x) for x in zip(*within, strict=True))
     lines.append(f"\nOver all {len(res)} members: correlation of RK4 and dopri5 {np.corrcoef(a, b)[0, 1]:.2f}; "
-                 f"within a class (each centred on its own mean) {np.corrcoef(wa, wb)[0, 1]:.2f}; standard "
-                 f"deviation of RK4 minus dopri5 {np.std(a - b):.4f}.")
+                 f"standard deviation of RK4 minus dopri5 {np.std(a - b):.4f}.")
     return "\n".join(lines)
 
 
@@ -254,7 +247,12 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.classes:
         fmu("Maglev")
-        print(class_study(args.classes, args.workers))
+        t0 = time.perf_counter()
+        text = class_study(args.classes, args.workers)
+        print(text)
+        if args.doc:
+            write_block(args.doc, "classes", text, f"python benchmarks/maglev_arch.py --classes {args.classes}",
+                        time.perf_counter() - t0)
         return 0
     from fmu_falsifier.campaign import read_results, run_campaign
 

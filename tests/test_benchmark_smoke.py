@@ -54,4 +54,4 @@ def test_the_class_study_prints_a_row_per_class(maglev_built):
     assert done.returncode == 0, done.stderr
     rows = [line for line in done.stdout.splitlines() if line.startswith("| 1 |") or line.startswith("| 2 |")]
     assert len(rows) == 9 + 6
-    assert "correlation of RK4 and dopri5" in done.stdout
+    assert "correlation of RK4 and dopri5" in done.stdout and "correlation RK4 / dopri5 |" in done.stdout

@@ -59,10 +59,23 @@ def test_verdict_names_an_untrustworthy_gradient():
     assert r.as_dict()["ok"] is False
 
 
-def test_gradcheck_uses_the_searchs_truncated_sampled_gradient(shipped_fmus):
-    """Maglev's spec truncates the sampled sweep to 0.05 s before t* (``local = { memory = 0.05 }``):
-    the check must verify that gradient (it once checked the untruncated one: cosine 0.40)."""
-    proc = cli("gradcheck", "specs/maglev_arch1.toml", "--requirement", "beta_003", "--json")
+def maglev_spec_with_descent(tmp_path) -> Path:
+    """The shipped instance-1 spec searched by ``sa+gd`` whose descent truncates the sampled sweep to
+    0.05 s before t* (``local = { memory = 0.05 }``)."""
+    text = (ROOT / "specs/maglev_arch1.toml").read_text()
+    text = text.replace('fmu = "../fmus/build/Maglev.fmu"', f'fmu = "{(ROOT / "fmus/build/Maglev.fmu").as_posix()}"')
+    head, _, rest = text.partition("[search]")
+    budget = rest[rest.index("[budget]"):]
+    path = tmp_path / "maglev_sagd.toml"
+    path.write_text(head + '[search]\nmethod = "sa+gd"\noptions = { local = { memory = 0.05 } }\n\n' + budget)
+    return path
+
+
+def test_gradcheck_uses_the_searchs_truncated_sampled_gradient(shipped_fmus, tmp_path):
+    """A spec whose descent truncates the sampled sweep: the check must verify that gradient (it
+    once checked the untruncated one: cosine 0.40)."""
+    spec = maglev_spec_with_descent(tmp_path)
+    proc = cli("gradcheck", spec, "--requirement", "beta_003", "--json")
     assert proc.returncode == 0, proc.stdout + proc.stderr
     (check,) = json.loads(proc.stdout)["checks"]
     assert check["mode"] == "sampled" and check["method"] == "sa+gd"
@@ -73,8 +86,20 @@ def test_gradcheck_uses_the_searchs_truncated_sampled_gradient(shipped_fmus):
     assert check["cosine"] >= 0.999
     # the probed run up to t* costs more than nothing and less than a full probed sweep
     assert 0 < check["gradient_simulations"] < 5
-    text = cli("gradcheck", "specs/maglev_arch1.toml", "--requirement", "beta_003")
+    text = cli("gradcheck", spec, "--requirement", "beta_003")
     assert text.returncode == 0 and "options checked: search sa+gd; memory 0.05 s" in text.stdout
+
+
+def test_gradcheck_memory_option_on_a_spec_without_a_descent(shipped_fmus):
+    """The shipped Maglev spec searches with ``ur`` (no descent): the default descent is checked and
+    the output says so; ``--memory`` truncates it, and the untruncated chaotic sweep fails."""
+    text = cli("gradcheck", "specs/maglev_arch1.toml", "--requirement", "beta_003", "--memory", "0.05")
+    assert text.returncode == 0, text.stdout + text.stderr
+    assert "search ur (no gradient descent of its own: the default descent's); memory 0.05 s" in text.stdout
+    whole = cli("gradcheck", "specs/maglev_arch1.toml", "--requirement", "beta_003")
+    assert whole.returncode == 1 and "gradient NOT trustworthy" in whole.stdout
+    bad = cli("gradcheck", "specs/maglev_arch1.toml", "--memory", "-1")
+    assert bad.returncode == 2 and "expected a number of seconds >= 0, got -1" in bad.stderr
 
 
 def test_gradcheck_ok_on_a_bouncing_ball_without_fmu_state(fmu_path, tmp_path):

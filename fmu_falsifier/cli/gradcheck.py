@@ -44,14 +44,15 @@ def check_requirement(spec: Any, requirement: str, args: argparse.Namespace) -> 
     """One requirement's check as a plain document (what ``--json`` prints)."""
     problem = spec.problem(requirement)
     opts = search_gradient_options(spec)
+    memory = args.memory if args.memory is not None else opts.get("memory")
     mode = args.mode if args.mode != "auto" else opts.get("mode", "auto")
     mode = auto_mode(problem) if mode == "auto" else mode
     par = bind(as_scheme(spec.parameterization()), problem) if mode == "perturbation" else None
     result = verify_gradient(problem, mode=mode, parameterization=par, directions=args.directions,
                              seed=args.seed, step=args.step, cost=opts.get("cost", "robustness"),
-                             memory=opts.get("memory"), structure=opts.get("structure"))
-    return {"requirement": requirement, "fmu": problem.system.name, "method": opts.get("method", spec.method),
-            **result.as_dict()}
+                             memory=memory, structure=opts.get("structure"))
+    method = opts.get("method") or f"{spec.method} (no gradient descent of its own: the default descent's)"
+    return {"requirement": requirement, "fmu": problem.system.name, "method": method, **result.as_dict()}
 
 
 def options_text(doc: dict[str, Any]) -> str:
@@ -98,6 +99,16 @@ def positive(text: str) -> int:
     return value
 
 
+def nonnegative(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds >= 0, got {text}") from None
+    if not value >= 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a number of seconds >= 0, got {text}")
+    return value
+
+
 def register(sub: Any, common: argparse.ArgumentParser) -> None:
     p = sub.add_parser("gradcheck", parents=[common],
                        help="check the search's gradient against central differences (exit 0 ok, 1 not)")
@@ -110,5 +121,7 @@ def register(sub: Any, common: argparse.ArgumentParser) -> None:
     p.add_argument("--step", type=float, default=None, metavar="H",
                    help="central-difference step relative to each box width (default 1e-6; 1e-8 in sampled mode)")
     p.add_argument("--seed", type=int, default=0, help="seed of the random directions")
+    p.add_argument("--memory", type=nonnegative, default=None, metavar="SECONDS",
+                   help="truncate the sampled sweep this long before t* (default: the search's own memory)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_gradcheck)

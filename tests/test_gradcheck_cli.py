@@ -46,7 +46,7 @@ def test_gradcheck_bad_input_is_one_line(shipped_fmus):
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert "presure" in proc.stderr and "pressure" in proc.stderr
     proc = cli("gradcheck", "specs/steam_condenser.toml", "--directions", "0")
-    assert proc.returncode == 2 and "positive integer" in proc.stderr
+    assert proc.returncode == 2 and "positive whole number" in proc.stderr
     proc = cli("gradcheck", "specs/steam_condenser.toml", "--mode", "perturbation")
     assert proc.returncode == 2 and "co-simulation" in proc.stderr and "Traceback" not in proc.stderr
 
@@ -99,7 +99,7 @@ def test_gradcheck_memory_option_on_a_spec_without_a_descent(shipped_fmus):
     whole = cli("gradcheck", "specs/maglev_arch1.toml", "--requirement", "beta_003")
     assert whole.returncode == 1 and "gradient NOT trustworthy" in whole.stdout
     bad = cli("gradcheck", "specs/maglev_arch1.toml", "--memory", "-1")
-    assert bad.returncode == 2 and "expected a number of seconds >= 0, got -1" in bad.stderr
+    assert bad.returncode == 2 and "expected a number >= 0, got '-1'" in bad.stderr
 
 
 def test_gradcheck_ok_on_a_bouncing_ball_without_fmu_state(fmu_path, tmp_path):

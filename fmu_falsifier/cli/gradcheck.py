@@ -14,6 +14,7 @@ import argparse
 from collections.abc import Mapping
 from typing import Any
 
+from ..argtypes import nonnegative_float, positive_int
 from ..fmu.sampled import DiscreteStructure
 from ..gradient_modes import auto_mode
 from ..gradients.verify import ALL_MODES, verify_gradient
@@ -92,23 +93,6 @@ def cmd_gradcheck(args: argparse.Namespace) -> int:
     return EXIT_OK if all(d["ok"] for d in docs) else EXIT_FALSIFIED
 
 
-def positive(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text}")
-    return value
-
-
-def nonnegative(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number of seconds >= 0, got {text}") from None
-    if not value >= 0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a number of seconds >= 0, got {text}")
-    return value
-
-
 def register(sub: Any, common: argparse.ArgumentParser) -> None:
     p = sub.add_parser("gradcheck", parents=[common],
                        help="check the search's gradient against central differences (exit 0 ok, 1 not)")
@@ -116,12 +100,12 @@ def register(sub: Any, common: argparse.ArgumentParser) -> None:
     p.add_argument("--requirement", action="append", metavar="NAME", help="only this requirement")
     p.add_argument("--mode", default="auto", choices=("auto", *ALL_MODES),
                    help="the gradient mode (default: the one the search picks)")
-    p.add_argument("--directions", type=positive, default=8, metavar="K",
+    p.add_argument("--directions", type=positive_int, default=8, metavar="K",
                    help="check K random directions when there are more than K variables (default 8)")
     p.add_argument("--step", type=float, default=None, metavar="H",
                    help="central-difference step relative to each box width (default 1e-6; 1e-8 in sampled mode)")
     p.add_argument("--seed", type=int, default=0, help="seed of the random directions")
-    p.add_argument("--memory", type=nonnegative, default=None, metavar="SECONDS",
+    p.add_argument("--memory", type=nonnegative_float, default=None, metavar="SECONDS",
                    help="truncate the sampled sweep this long before t* (default: the search's own memory)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_gradcheck)

@@ -10,24 +10,23 @@ import math
 __all__ = ["positive_float", "nonnegative_float", "positive_int", "seed"]
 
 
-def positive_float(s: str) -> float:
+def _real(s: str, ok, what: str) -> float:
+    """``s`` as a finite number for which ``ok`` holds, else a usage error saying ``what`` was expected."""
     try:
         v = float(s)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a number, got {s!r}") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {s!r}")
+    if not (math.isfinite(v) and ok(v)):
+        raise argparse.ArgumentTypeError(f"expected {what}, got {s!r}")
     return v
+
+
+def positive_float(s: str) -> float:
+    return _real(s, lambda v: v > 0, "a positive number")
 
 
 def nonnegative_float(s: str) -> float:
-    try:
-        v = float(s)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {s!r}") from None
-    if not (math.isfinite(v) and v >= 0):
-        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {s!r}")
-    return v
+    return _real(s, lambda v: v >= 0, "a number >= 0")
 
 
 def positive_int(s: str) -> int:

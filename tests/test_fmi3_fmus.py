@@ -597,13 +597,14 @@ def test_adjoint_of_a_broken_exporter_fails_and_the_instance_survives(built, ins
     assert len(i.dx()) == i.nx  # still usable, as after its fmi2GetDirectionalDerivative
 
 
-def test_adjoints_of_two_instances_in_two_threads(built, inst):
-    """The tape being recorded is per thread: two instances taping at the same time (ctypes
-    releases the GIL) give the results each gives alone."""
+@pytest.mark.parametrize("name", ["Dense1000", "HeatRod10"])
+def test_adjoints_of_two_instances_in_two_threads(built, inst, name):
+    """The tape being recorded is one variable of the library, set under a lock: two instances
+    taping at the same time (ctypes releases the GIL) give the results each gives alone."""
     import threading
 
-    a = inst("Dense1000")
-    b = inst("Dense1000", unzipped=a.dir)  # the same .so, so the same tape variable
+    a = inst(name)
+    b = inst(name, unzipped=a.dir)  # the same .so, so the same tape variable
     _point(a, np.random.default_rng(11))
     _point(b, np.random.default_rng(12))
     unknowns, knowns = a.ders + a.outputs, a.states + a.inputs

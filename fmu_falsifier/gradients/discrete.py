@@ -73,9 +73,18 @@ def sparse_backward(st: Any, lam: np.ndarray, dw: np.ndarray, lo: int, hi: int, 
 
 
 def adjoint_backward(st: Any, lam: np.ndarray, dw: np.ndarray, lo: int, hi: int, offset: int) -> np.ndarray:
-    """The same sweep over the stage points of ``st``: the FMU's adjoint derivatives at each."""
-    vjp = st.adjoint.vjp
-    return _sweep(st, lam, dw, lo, hi, offset, lambda P: (lambda i, c: vjp(P[i], c)))
+    """The same sweep over the stage points of ``st``: the FMU's adjoint derivatives at each, one
+    step at a time by ``AdjointStages.step_vjp`` (the RK4 step's arithmetic in the call's buffers)."""
+    step_vjp = st.adjoint.step_vjp
+    for k in range(hi - 1, lo - 1, -1):
+        lam, done = _event_interval(st, lam, dw, k, offset)
+        if done:
+            continue
+        h = float(st.h[k])
+        for s in range(st.substeps - 1, -1, -1):
+            lam, gu = step_vjp(st.jac[k, s], h, lam)
+            dw[:, offset + k] += gu
+    return lam
 
 
 def _sweep(st: Any, lam: np.ndarray, dw: np.ndarray, lo: int, hi: int, offset: int,

@@ -9,32 +9,25 @@
  * adj[operand] += partial * adj[node], turns the seeds on the unknowns' nodes into J^T seed
  * on the leaves.  Cost: the taped evaluation (the primal one plus a few stores per operation)
  * and the sweep (one multiply-add per partial), independent of the number of knowns.
+ *
+ * Only binary operations on two operands that depend on the unknowns (and d_dense's rows)
+ * make nodes: a unary one multiplies the dual's scale by its partial (dual_tape.h), so the
+ * heat rod records 4 nodes per cell, where a node per operation would be 6.
+ *
+ * The recording functions are inline in the model's tape copy (dual_tape.h) and write to
+ * fmus_tape_active, one tape per process at a time: fmu_adjoint holds `record_lock` from the
+ * recording to the end of the sweep, so instances on different threads take turns there (the
+ * rest of the FMU's calls run in parallel as before).
  */
 #include <math.h>
+#include <pthread.h>
 #include <stdlib.h>
 #include <string.h>
 #include "fmu_adjoint.h"
 
-typedef struct {
-    int ids;          /* offset of the operand ids in tape->arg_id */
-    int n;            /* number of operands */
-    int w;            /* offset of the partials in tape->arg_w, or -1: w_ext */
-    const double *w_ext;
-} tape_node;
-
-struct fmus_tape {
-    tape_node *node;
-    int n_node, cap_node;
-    int *arg_id;
-    int n_id, cap_id;
-    double *arg_w;
-    int n_w, cap_w;
-    double *adj;
-    int cap_adj;
-    int failed; /* out of memory while recording */
-};
-
-static __thread fmus_tape *cur; /* the tape being recorded (one per thread at a time) */
+fmus_tape *fmus_tape_active;
+fmus_tape_node fmus_tape_spill;
+static pthread_mutex_t record_lock = PTHREAD_MUTEX_INITIALIZER;
 
 fmus_tape *fmu_tape_new(void) { return (fmus_tape *)calloc(1, sizeof(fmus_tape)); }
 
@@ -42,9 +35,12 @@ void fmu_tape_free(fmus_tape *t)
 {
     if (!t) return;
     free(t->node);
+    free(t->row);
     free(t->arg_id);
     free(t->arg_w);
     free(t->adj);
+    free(t->unk);
+    free(t->known);
     free(t);
 }
 
@@ -61,72 +57,11 @@ static int grow(void **buf, int *cap, int used, int more, size_t elem)
     return 0;
 }
 
-/* room for one more node with n_id operand ids and n_w partials; 0 on success.  Every
-   recording function reads the thread-local `cur` once (a TLS access is a call in a shared
-   library) and writes the node in place. */
-static int room(fmus_tape *t, int n_id, int n_w)
-{
-    if (t->failed) return -1;
-    if (t->n_node < t->cap_node && t->n_id + n_id <= t->cap_id && t->n_w + n_w <= t->cap_w) return 0;
-    if (grow((void **)&t->node, &t->cap_node, t->n_node, 1, sizeof(tape_node)) ||
-        grow((void **)&t->arg_id, &t->cap_id, t->n_id, n_id, sizeof(int)) ||
-        grow((void **)&t->arg_w, &t->cap_w, t->n_w, n_w, sizeof(double))) {
-        t->failed = 1;
-        return -1;
-    }
-    return 0;
-}
-
-static int add_node(fmus_tape *t, int ids, int n, int w, const double *w_ext)
-{
-    tape_node *nd = &t->node[t->n_node];
-    nd->ids = ids;
-    nd->n = n;
-    nd->w = w;
-    nd->w_ext = w_ext;
-    return t->n_node++;
-}
-
-static int leaf(fmus_tape *t)
-{
-    if (room(t, 0, 0)) return -1;
-    return add_node(t, 0, 0, -1, NULL);
-}
-
-int fmus_tape_1(int a, double wa)
-{
-    if (a < 0) return -1;
-    fmus_tape *t = cur;
-    if (room(t, 1, 1)) return -1;
-    t->arg_id[t->n_id] = a;
-    t->arg_w[t->n_w] = wa;
-    int id = add_node(t, t->n_id, 1, t->n_w, NULL);
-    t->n_id++;
-    t->n_w++;
-    return id;
-}
-
-int fmus_tape_2(int a, double wa, int b, double wb)
-{
-    if (a < 0) return fmus_tape_1(b, wb);
-    if (b < 0) return fmus_tape_1(a, wa);
-    fmus_tape *t = cur;
-    if (room(t, 2, 2)) return -1;
-    int *ids = t->arg_id + t->n_id;
-    double *w = t->arg_w + t->n_w;
-    ids[0] = a;
-    ids[1] = b;
-    w[0] = wa;
-    w[1] = wb;
-    int id = add_node(t, t->n_id, 2, t->n_w, NULL);
-    t->n_id += 2;
-    t->n_w += 2;
-    return id;
-}
+static int leaf(void) { return fmus_tape_put(-1, 0.0, -1, 0.0); }
 
 int fmus_tape_ids_of(int cols, const dual *in)
 {
-    fmus_tape *t = cur;
+    fmus_tape *t = fmus_tape_active;
     if (t->failed || grow((void **)&t->arg_id, &t->cap_id, t->n_id, cols, sizeof(int))) {
         t->failed = 1;
         return -1;
@@ -137,61 +72,38 @@ int fmus_tape_ids_of(int cols, const dual *in)
     return off;
 }
 
-int fmus_tape_row(int ids_off, int n, const double *w, const dual *in, int cols)
+int fmus_tape_row(int ids_off, int n, const double *w, const dual *in, int cols, int unscaled)
 {
-    fmus_tape *t = cur;
-    if (ids_off < 0 || room(t, 0, n == cols ? 0 : n)) return -1;
-    if (n == cols) return add_node(t, ids_off, n, -1, w); /* the row of W is the partials */
-    int off = t->n_w;
-    for (int c = 0; c < cols; c++)
-        if (in[c].id >= 0) t->arg_w[t->n_w++] = w[c];
-    return add_node(t, ids_off, n, off, NULL);
+    fmus_tape *t = fmus_tape_active;
+    if (ids_off < 0 || t->failed || grow((void **)&t->row, &t->cap_row, t->n_row, 1, sizeof(fmus_tape_row_info)) ||
+        grow((void **)&t->arg_w, &t->cap_w, t->n_w, n, sizeof(double))) {
+        t->failed = 1;
+        return -1;
+    }
+    fmus_tape_row_info *r = &t->row[t->n_row];
+    r->ids = ids_off;
+    r->n = n;
+    if (unscaled && n == cols) { /* the row of W is the partials */
+        r->w = -1;
+        r->w_ext = w;
+    } else {
+        r->w = t->n_w;
+        r->w_ext = NULL;
+        for (int c = 0; c < cols; c++)
+            if (in[c].id >= 0) t->arg_w[t->n_w++] = w[c] * in[c].s;
+    }
+    int id = fmus_tape_put(FMUS_TAPE_ROW, 0.0, t->n_row, 0.0);
+    if (id >= 0) t->n_row++;
+    return id;
 }
 
 /* ---- the adjoint ------------------------------------------------------------------ */
 
-fmi2Status fmu_adjoint(instance *in, fmus_tape *tape, const char *fn, const fmi2ValueReference unknowns[],
-                       size_t nUnknown, const fmi2ValueReference knowns[], size_t nKnown, const double seed[],
-                       double sensitivity[])
+/* one taped evaluation at the instance's point: the leaves (states, inputs), then the model */
+static void record(const fmu_data *s, dual *x, dual *u, dual *dx, dual *y, int need_dx, int need_y)
 {
-    fmu_data *s = &in->s;
-    if (!tape) return fmu_error(in, "%s: out of memory", fn);
-    if ((nUnknown && (!unknowns || !seed)) || (nKnown && (!knowns || !sensitivity)))
-        return fmu_error(in, "%s: NULL argument", fn);
-    for (size_t k = 0; k < nKnown; k++) {
-        if (!fmu_vr_ok(in, fn, knowns[k])) return fmi2Error;
-        int kind = meta_vr_kind[knowns[k]];
-        if (meta_vr_type[knowns[k]] != T_REAL)
-            return fmu_error(in, "%s: known %s is not a Real variable", fn, meta_vr_name[knowns[k]]);
-        if (kind != VK_STATE && kind != VK_INPUT)
-            return fmu_error(in, "%s: known %s is neither a continuous state nor an input", fn,
-                             meta_vr_name[knowns[k]]);
-    }
-    int need_dx = 0, need_y = 0;
-    for (size_t k = 0; k < nUnknown; k++) {
-        if (!fmu_vr_ok(in, fn, unknowns[k])) return fmi2Error;
-        int kind = meta_vr_kind[unknowns[k]], i = meta_vr_index[unknowns[k]];
-        if (meta_vr_type[unknowns[k]] != T_REAL)
-            return fmu_error(in, "%s: unknown %s is not a Real variable", fn, meta_vr_name[unknowns[k]]);
-        if (kind == VK_DER) need_dx = 1;
-        else if (kind == VK_OUTPUT || (kind == VK_STATE && meta_x_output[i] >= 0)) need_y = 1;
-        else
-            return fmu_error(in, "%s: unknown %s is neither a state derivative nor an output", fn,
-                             meta_vr_name[unknowns[k]]);
-    }
-    model_status ms = fmu_check_model(in);
-    if (ms >= MODEL_DISCARD) {
-        if (ms == MODEL_ERROR) s->mode = M_ERROR;
-        return (fmi2Status)ms;
-    }
-
-    /* record: the leaves, then the model */
-    tape->n_node = tape->n_id = tape->n_w = 0;
-    tape->failed = 0;
-    cur = tape;
-    dual x[NXA], u[NUA], dx[NXA], y[NYA];
-    for (int i = 0; i < MODEL_NX; i++) x[i] = d_node(s->x[i], leaf(tape));
-    for (int i = 0; i < MODEL_NU; i++) u[i] = d_node(s->u[i], leaf(tape));
+    for (int i = 0; i < MODEL_NX; i++) x[i] = d_node(s->x[i], leaf());
+    for (int i = 0; i < MODEL_NU; i++) u[i] = d_node(s->u[i], leaf());
     dual t = d_const(s->time);
     if (need_dx) {
         for (int i = 0; i < MODEL_NX; i++) dx[i] = d_const(NAN);
@@ -201,7 +113,96 @@ fmi2Status fmu_adjoint(instance *in, fmus_tape *tape, const char *fn, const fmi2
         for (int j = 0; j < MODEL_NY; j++) y[j] = meta_y_alias[j] >= 0 ? x[meta_y_alias[j]] : d_const(NAN);
         model_outputs(s->p, t, x, s->z, u, y);
     }
-    cur = NULL;
+}
+
+/* 1 if the lists hold what the last call validated (the backward pass asks with the same lists
+   at every stage: comparing them costs a fraction of checking every reference again) */
+static int same_lists(const fmus_tape *t, const fmi2ValueReference unknowns[], size_t nUnknown,
+                      const fmi2ValueReference knowns[], size_t nKnown)
+{
+    return t->lists_ok && t->n_unk == nUnknown && t->n_known == nKnown &&
+           (!nUnknown || !memcmp(t->unk, unknowns, nUnknown * sizeof *unknowns)) &&
+           (!nKnown || !memcmp(t->known, knowns, nKnown * sizeof *knowns));
+}
+
+/* check the value references of fmi3GetAdjointDerivative's lists (as
+   fmi2GetDirectionalDerivative does) and set need_dx / need_y; 0 if they are valid */
+static int check_lists(instance *in, fmus_tape *t, const char *fn, const fmi2ValueReference unknowns[],
+                       size_t nUnknown, const fmi2ValueReference knowns[], size_t nKnown)
+{
+    if (same_lists(t, unknowns, nUnknown, knowns, nKnown)) return 0;
+    t->lists_ok = 0;
+    for (size_t k = 0; k < nKnown; k++) {
+        if (!fmu_vr_ok(in, fn, knowns[k])) return -1;
+        int kind = meta_vr_kind[knowns[k]];
+        if (meta_vr_type[knowns[k]] != T_REAL)
+            return fmu_error(in, "%s: known %s is not a Real variable", fn, meta_vr_name[knowns[k]]), -1;
+        if (kind != VK_STATE && kind != VK_INPUT)
+            return fmu_error(in, "%s: known %s is neither a continuous state nor an input", fn,
+                             meta_vr_name[knowns[k]]), -1;
+    }
+    int need_dx = 0, need_y = 0;
+    for (size_t k = 0; k < nUnknown; k++) {
+        if (!fmu_vr_ok(in, fn, unknowns[k])) return -1;
+        int kind = meta_vr_kind[unknowns[k]], i = meta_vr_index[unknowns[k]];
+        if (meta_vr_type[unknowns[k]] != T_REAL)
+            return fmu_error(in, "%s: unknown %s is not a Real variable", fn, meta_vr_name[unknowns[k]]), -1;
+        if (kind == VK_DER) need_dx = 1;
+        else if (kind == VK_OUTPUT || (kind == VK_STATE && meta_x_output[i] >= 0)) need_y = 1;
+        else
+            return fmu_error(in, "%s: unknown %s is neither a state derivative nor an output", fn,
+                             meta_vr_name[unknowns[k]]), -1;
+    }
+    /* remember them (a failed allocation only means checking again next time) */
+    int cu = t->cap_unk, ck = t->cap_known;
+    if (grow((void **)&t->unk, &cu, 0, nUnknown ? (int)nUnknown : 1, sizeof *unknowns) ||
+        grow((void **)&t->known, &ck, 0, nKnown ? (int)nKnown : 1, sizeof *knowns))
+        return 0;
+    t->cap_unk = cu;
+    t->cap_known = ck;
+    if (nUnknown) memcpy(t->unk, unknowns, nUnknown * sizeof *unknowns);
+    if (nKnown) memcpy(t->known, knowns, nKnown * sizeof *knowns);
+    t->n_unk = nUnknown;
+    t->n_known = nKnown;
+    t->need_dx = need_dx;
+    t->need_y = need_y;
+    t->lists_ok = 1;
+    return 0;
+}
+
+fmi2Status fmu_adjoint(instance *in, fmus_tape *tape, const char *fn, const fmi2ValueReference unknowns[],
+                       size_t nUnknown, const fmi2ValueReference knowns[], size_t nKnown, const double seed[],
+                       double sensitivity[])
+{
+    fmu_data *s = &in->s;
+    if (!tape) return fmu_error(in, "%s: out of memory", fn);
+    if ((nUnknown && (!unknowns || !seed)) || (nKnown && (!knowns || !sensitivity)))
+        return fmu_error(in, "%s: NULL argument", fn);
+    if (check_lists(in, tape, fn, unknowns, nUnknown, knowns, nKnown)) return fmi2Error;
+    const int need_dx = tape->need_dx, need_y = tape->need_y;
+    model_status ms = fmu_check_model(in);
+    if (ms >= MODEL_DISCARD) {
+        if (ms == MODEL_ERROR) s->mode = M_ERROR;
+        return (fmi2Status)ms;
+    }
+
+    /* record: the leaves, then the model; again with a larger tape if it was too small */
+    dual x[NXA], u[NUA], dx[NXA], y[NYA];
+    pthread_mutex_lock(&record_lock);
+    fmus_tape_active = tape;
+    for (int attempt = 0; attempt < 2; attempt++) {
+        tape->n_node = tape->n_row = tape->n_id = tape->n_w = 0;
+        tape->failed = 0;
+        record(s, x, u, dx, y, need_dx, need_y);
+        if (tape->n_node <= tape->cap_node || tape->failed) break;
+        if (grow((void **)&tape->node, &tape->cap_node, 0, tape->n_node, sizeof(fmus_tape_node))) {
+            tape->failed = 1;
+            break;
+        }
+    }
+    if (tape->n_node > tape->cap_node) tape->failed = 1;
+    fmus_tape_active = NULL;
+    pthread_mutex_unlock(&record_lock); /* the sweep reads this instance's tape only */
     if (tape->failed) return fmu_error(in, "%s: out of memory (tape of %d nodes)", fn, tape->n_node);
     for (int i = 0; MODEL_CHECK_FINITE && need_dx && i < MODEL_NX; i++)
         if (!isfinite(dx[i].v)) {
@@ -224,17 +225,25 @@ fmi2Status fmu_adjoint(instance *in, fmus_tape *tape, const char *fn, const fmi2
     memset(adj, 0, (size_t)n * sizeof(double));
     for (size_t k = 0; k < nUnknown; k++) {
         int kind = meta_vr_kind[unknowns[k]], i = meta_vr_index[unknowns[k]];
-        int id = kind == VK_DER ? dx[i].id : kind == VK_OUTPUT ? y[i].id : y[meta_x_output[i]].id;
-        if (id >= 0) adj[id] += seed[k];
+        const dual *d = kind == VK_DER ? &dx[i] : kind == VK_OUTPUT ? &y[i] : &y[meta_x_output[i]];
+        if (d->id >= 0) adj[d->id] += seed[k] * d->s;
     }
     const int n_leaf = MODEL_NX + MODEL_NU;
+    const fmus_tape_node *node = tape->node;
     for (int i = n - 1; i >= n_leaf; i--) {
         const double a = adj[i];
         if (a == 0.0) continue;
-        const tape_node *nd = &tape->node[i];
-        const int *ids = tape->arg_id + nd->ids;
-        const double *w = nd->w >= 0 ? tape->arg_w + nd->w : nd->w_ext;
-        for (int k = 0; k < nd->n; k++) adj[ids[k]] += w[k] * a;
+        const fmus_tape_node *nd = &node[i];
+        const int ia = FMUS_TAPE_A(nd->ab), ib = FMUS_TAPE_B(nd->ab);
+        if (ia >= 0) {
+            adj[ia] += nd->wa * a;
+            if (ib >= 0) adj[ib] += nd->wb * a;
+        } else { /* a row of d_dense */
+            const fmus_tape_row_info *r = &tape->row[ib];
+            const int *ids = tape->arg_id + r->ids;
+            const double *w = r->w >= 0 ? tape->arg_w + r->w : r->w_ext;
+            for (int k = 0; k < r->n; k++) adj[ids[k]] += w[k] * a;
+        }
     }
     for (size_t k = 0; k < nKnown; k++) {
         int kind = meta_vr_kind[knowns[k]], i = meta_vr_index[knowns[k]];

@@ -69,6 +69,13 @@ class AdjointStages:
         self.sens = (ctypes.c_double * max(self.nk, 1))()
         self.sens_np = np.frombuffer(self.sens, dtype=float)[:self.nk]
         self.call = inst.prebound("adjoint", self.der, nx, self.known, self.nk, self.seed, self.sens)
+        # the hot path of step_vjp: the time and the states by prebound calls on the run's buffers
+        self._time = ctypes.c_double(np.nan)
+        self._set_time = inst.prebound("set_time", self._time)
+        self._set_x = inst.prebound("set_states", buf.x, nx) if nx else None
+        self._sens_x, self._sens_u = self.sens_np[:nx], self.sens_np[nx:]
+        self._u_cols = np.flatnonzero(buf.ct_input)
+        self._u_set: bytes | None = None   # the inputs the instance holds (bytes of u), None: unknown
         self.calls = 0
         self.initialization = initialization
         self.run = system.run_id
@@ -83,6 +90,69 @@ class AdjointStages:
                                "simulate again for its adjoint derivatives", fmu=self.system.name)
             self.run = self.system.run_id
         set_point(self.inst, self.buf, float(point[0]), point[1:1 + nx], point[1 + nx:1 + nx + self.nu])
+        self._time.value = float(point[0])
+        self._u_set = point[1 + nx:1 + nx + self.nu].tobytes()
+
+    def _stage(self, point: np.ndarray) -> None:
+        """One adjoint call at ``point`` with the seed already in place: the inputs are set only
+        when they differ from those the instance holds (an RK4 step's four stages share them),
+        the time only when it changed (stages 2 and 3 share it)."""
+        nx = self.nx
+        if point[1 + nx:].tobytes() != self._u_set:
+            self._at(point)
+        else:
+            t = float(point[0])
+            inst = self.inst
+            if t != self._time.value:
+                self._time.value = inst.time = t
+                status = self._set_time()
+                if status > 1:
+                    inst.check("set_time", status)
+            if nx:
+                self.buf.x_np[:] = point[1:1 + nx]
+                status = self._set_x()
+                if status > 1:
+                    inst.check("set_states", status)
+        status = self.call()
+        self.calls += 1
+        if status > 1:
+            self.inst.check("adjoint", status)
+
+    def step_vjp(self, points: np.ndarray, h: float, lam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One RK4 step of the backward pass at its four stage ``points``: ``(∂x_{k+1}/∂x_k)ᵀλ`` and
+        ``(∂x_{k+1}/∂u)ᵀλ``, the arithmetic of ``gradients.discrete.rk4_step_vjp`` written into the
+        call's seed buffer in place (the same terms, the four stages' sum taken from the last stage
+        on: equal to round-off; a few vector operations per stage instead of a dozen, so that the
+        pass costs little more than its adjoint calls)."""
+        if self.system.run_id != self.run or self.system.instance is not self.inst:
+            self._at(points[3])   # re-initializes first (see _at)
+        seed, sx, su = self.seed_np, self._sens_x, self._sens_u
+        lam6 = (h / 6.0) * lam
+        lam3 = (h / 3.0) * lam
+        seed[:] = lam6
+        self._stage(points[3])
+        gx, gu = sx.copy(), su.copy()
+        np.multiply(sx, h, out=seed)
+        seed += lam3
+        self._stage(points[2])
+        gx += sx
+        gu += su
+        np.multiply(sx, 0.5 * h, out=seed)
+        seed += lam3
+        self._stage(points[1])
+        gx += sx
+        gu += su
+        np.multiply(sx, 0.5 * h, out=seed)
+        seed += lam6
+        self._stage(points[0])
+        gx += sx
+        gu += su
+        gx += lam
+        if len(self._u_cols) == self.nu:
+            return gx, gu
+        out = np.zeros(self.nu)
+        out[self._u_cols] = gu
+        return gx, out
 
     def vjp(self, point: np.ndarray, c: np.ndarray) -> np.ndarray:
         """``[A, B]ᵀ c`` (length ``nx + nu``; zero for inputs not set in continuous-time mode) at ``point``."""

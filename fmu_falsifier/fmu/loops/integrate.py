@@ -545,6 +545,23 @@ class MeLoop:
             k2 = rhs(ts + 0.5 * h, x + 0.5 * h * k1)
             k3 = rhs(ts + 0.5 * h, x + 0.5 * h * k2)
             k4 = rhs(ts + h, x + h * k3)
+        elif self._stage_record is self._stage_point:   # the points (t, x, u) straight into J's rows
+            nx = len(x)
+            k1 = rhs(ts, x)
+            J[0, 1:1 + nx] = x
+            x2 = x + 0.5 * h * k1
+            k2 = rhs(ts + 0.5 * h, x2)
+            J[1, 1:1 + nx] = x2
+            x3 = x + 0.5 * h * k2
+            k3 = rhs(ts + 0.5 * h, x3)
+            J[2, 1:1 + nx] = x3
+            x4 = x + h * k3
+            k4 = rhs(ts + h, x4)
+            J[3, 1:1 + nx] = x4
+            J[:, 0] = (ts, ts + 0.5 * h, ts + 0.5 * h, ts + h)
+            J[:, 1 + nx:] = u
+            if K is not None:
+                K[:] = (k1, k2, k3, k4)
         else:
             here = self._stage_record
             k1 = rhs(ts, x)

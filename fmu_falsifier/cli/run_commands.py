@@ -43,8 +43,15 @@ def load(path: str, args: argparse.Namespace | None = None) -> Spec:
             return load_spec(path)
         import functools
 
+        from ..errors import SpecError
         from ..fmu.state.isolated import IsolatedSystem
-        return load_spec(path, opener=functools.partial(IsolatedSystem, timeout=args.isolate_timeout))
+        spec = load_spec(path, opener=functools.partial(IsolatedSystem, timeout=args.isolate_timeout))
+        storage = spec.simulation.gradient_storage
+        if storage in ("adjoint", "recompute"):
+            raise SpecError(str(path), [f'[simulation] gradient_storage = "{storage}" asks the FMU\'s instance '
+                                        f'again after each run, which --isolate keeps in a worker process; '
+                                        f'expected auto, dense or sparse with --isolate'])
+        return spec
 
 
 def requirements(spec: Spec, names: Sequence[str] | None) -> list[str]:

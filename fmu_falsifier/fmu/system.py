@@ -170,6 +170,9 @@ class FmuSystem(VariableNames):
         self.cross_check: dict | None = None
         #: why the adjoint storage cannot be used on this FMU (``None``: it can, if it has the derivatives)
         self.adjoint_failure: str | None = None
+        #: whether the traces it returns stay in this process: an isolated worker's travel by pickle,
+        #: without the live instance that the ``adjoint`` and ``recompute`` storages ask again
+        self.traces_stay = True
         #: why fmi2GetDirectionalDerivative failed on this FMU (``None``: it has not); then "auto" is "fd"
         self.directional_failure: str | None = None
         self._used = False
@@ -465,7 +468,7 @@ class FmuSystem(VariableNames):
         elif req.jac_stages:
             req.storage = choice = jacobian_storage.choose_storage(
                 requested, 4 * m * (n - 1), n - 1, nx, nx + ny, nx + nu, pattern, budget_mb,
-                can_recompute=req.solver == "rk4")
+                can_recompute=req.solver == "rk4" and self.traces_stay)
             if choice == "recompute":
                 if requested == "auto":
                     req.pattern = pattern   # the replayed segments keep the colouring's nonzeros, if any

@@ -76,6 +76,11 @@ FMI3_TYPE = {"Float64": "Real", "Float32": "Real", "Int8": "Integer", "UInt8": "
              "UInt64": "Integer", "Boolean": "Boolean", "Enumeration": "Enumeration", "String": "String"}
 
 
+#: Types that are never signals (STL, searched inputs, recorded outputs): text and bytes (a String
+#: parameter is still set from a spec), and FMI 3.0 Clocks (refused before a search)
+NOT_SIGNALS = ("String", "Binary", "Clock")
+
+
 #: The values of each integer type (FMI 2.0's Integer is an Int32).
 INT_LIMITS = {"Integer": (-2**31, 2**31 - 1), "Int8": (-2**7, 2**7 - 1), "UInt8": (0, 2**8 - 1),
               "Int16": (-2**15, 2**15 - 1), "UInt16": (0, 2**16 - 1), "Int32": (-2**31, 2**31 - 1),
@@ -220,7 +225,7 @@ class Structure:
     states: tuple[str, ...]
     derivatives: tuple[str, ...]
     inputs: tuple[str, ...]
-    outputs: tuple[str, ...]    # the FMU's outputs (every type but String), then ``recorded_locals``
+    outputs: tuple[str, ...]    # the FMU's outputs (no String, Binary or Clock), then ``recorded_locals``
     parameters: tuple[str, ...]
     state_vr: tuple[int, ...]
     derivative_vr: tuple[int, ...]
@@ -243,10 +248,11 @@ def read_structure(md, variables: dict[str, Variable]) -> Structure:
         ders.append(d.variable.name)
         state = d.variable.derivative
         states.append(state.name if state is not None else d.variable.name)
-    inputs = [v.name for v in md.modelVariables if v.causality == "input" and v.type != "String"]
+    inputs = [v.name for v in md.modelVariables if v.causality == "input" and harness_type(v.type) not in NOT_SIGNALS]
     outputs = [o.variable.name for o in md.outputs] or \
         [v.name for v in md.modelVariables if v.causality == "output"]
-    outputs = [y for y in expand_arrays(outputs, variables) if y in variables and variables[y].type != "String"]
+    outputs = [y for y in expand_arrays(outputs, variables)
+               if y in variables and variables[y].type not in NOT_SIGNALS]
     taken = set(states) | set(ders) | set(outputs)
     local = [v.name for v in md.modelVariables if v.causality == "local" and v.name not in taken
              and v.name in variables and variables[v.name].type in ("Integer", "Boolean", "Enumeration")]

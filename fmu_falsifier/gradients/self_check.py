@@ -199,8 +199,12 @@ def signal_vector(problem: Any, candidate: Candidate, dx0: np.ndarray, dw: np.nd
     full[:, : dw.shape[1]] = dw
     z0 = np.concatenate([np.asarray(candidate.x0, dtype=float), w.ravel()])
     g = np.concatenate([np.asarray(dx0, dtype=float).reshape(-1), full.ravel()])
-    states = set(problem.system.state_names)
-    start_width = np.where([n in states for n in problem.initial.names],
-                           problem.initial.upper - problem.initial.lower, 0.0)
-    width = np.concatenate([start_width, np.repeat(problem.inputs.upper - problem.inputs.lower, w.shape[1])])
+    width = np.concatenate([start_widths(problem), np.repeat(problem.inputs.upper - problem.inputs.lower, w.shape[1])])
     return z0, g, width
+
+
+def start_widths(problem: Any) -> np.ndarray:
+    """The box widths of the searched start values, 0 for those that are not continuous states
+    (parameters): the adjoint's entry for them is 0 by design, so no check moves them."""
+    states = set(problem.system.state_names)
+    return np.where([n in states for n in problem.initial.names], problem.initial.upper - problem.initial.lower, 0.0)

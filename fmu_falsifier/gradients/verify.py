@@ -32,6 +32,7 @@ from .check import fixed_cost
 from .impulse import IMPULSE, escalate
 from .perturbation import PERTURBATION, perturbation_gradient
 from .sampled import sampled_gradient
+from .self_check import start_widths
 from .terminal import searched_inputs
 
 #: the cosine a mode must reach (the continuous costate is interpolated, so it gets less)
@@ -69,6 +70,9 @@ class GradcheckResult:
     @property
     def verdict(self) -> str:
         over = f"{self.directions} {'coordinates' if self.coordinates else 'directions'}"
+        if self.directions == 0:
+            return ("gradient not checked: it makes no claim about the searched variables (only start "
+                    "values that are parameters, which the search measures by simulation)")
         if self.ok:
             return f"gradient OK: cosine {self.cosine:.7f} over {over} (threshold {self.threshold:g})"
         return (f"gradient NOT trustworthy: cosine {self.cosine:.7f} over {over} is below {self.threshold:g} "
@@ -118,7 +122,8 @@ def verify_gradient(problem: Any, candidate: Candidate | None = None, *, mode: s
                                                                 structure=structure)
         nx = len(problem.initial.names)
         z0 = np.concatenate([cand.x0, cand.w.ravel()])
-        width = np.concatenate([problem.initial.upper - problem.initial.lower,
+        # searched parameters keep width 0: the adjoint makes no claim about them (as in the run's check)
+        width = np.concatenate([start_widths(problem),
                                 np.repeat(problem.inputs.upper - problem.inputs.lower, cand.w.shape[1])])
         shape = cand.w.shape
         if window is not None:  # only the samples the truncated sweep reaches (and the start values)
@@ -145,8 +150,12 @@ def verify_gradient(problem: Any, candidate: Candidate | None = None, *, mode: s
     if callable(sims):  # wall time of the linearizing run and its probes, in plain simulations
         sims = sims((time.perf_counter() - started) / (2 * len(dirs)))
     a, f = np.array(ad), np.array(fd)
-    cos = float(a @ f / (np.linalg.norm(a) * np.linalg.norm(f) + 1e-300))
-    rel = float(np.max(np.abs(a - f)) / (np.max(np.abs(f)) + 1e-300))
+    na, nf = float(np.linalg.norm(a)), float(np.linalg.norm(f))
+    if na == 0.0 and nf == 0.0:   # a true zero gradient met by zero differences (or nothing to move)
+        cos = 1.0
+    else:
+        cos = float(a @ f / (na * nf)) if na > 0 and nf > 0 else 0.0
+    rel = float(np.max(np.abs(a - f)) / (np.max(np.abs(f)) + 1e-300)) if len(f) else 0.0
     return GradcheckResult(mode, cost, cos, rel, len(dirs), coords, len(z0), float(sims), 2 * len(dirs),
                            THRESHOLDS.get(mode, 0.999) if threshold is None else threshold, a, f,
                            {"memory": memory, "structure": structure_dict(structure),

@@ -105,6 +105,8 @@ fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t n
     instance *in = (instance *)c;
     if (me_guard(in, "fmi2SetContinuousStates", M_EVENT | M_CONT)) return fmi2Error;
     if (check_array(in, "fmi2SetContinuousStates", x, nx, MODEL_NX, "x")) return fmi2Error;
+    if (EMPTY_STATE_ERROR && MODEL_NX == 0)  /* "empty_state_calls": "error" (Reference-FMUs-like) */
+        return fmu_error(in, "fmi2SetContinuousStates: this model has no continuous states");
     for (size_t i = 0; i < nx; i++)
         if (!isfinite(x[i]))
             return fmu_error(in, "fmi2SetContinuousStates: x[%zu] = %g is not finite", i, x[i]);
@@ -118,6 +120,8 @@ fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real derivatives[], size_t nx
     instance *in = (instance *)c;
     if (me_guard(in, "fmi2GetDerivatives", M_INIT | M_EVENT | M_CONT | M_TERMINATED | M_ERROR)) return fmi2Error;
     if (check_array(in, "fmi2GetDerivatives", derivatives, nx, MODEL_NX, "derivatives")) return fmi2Error;
+    if (EMPTY_STATE_ERROR && MODEL_NX == 0)  /* "empty_state_calls": "error" (Reference-FMUs-like) */
+        return fmu_error(in, "fmi2GetDerivatives: this model has no continuous states");
     if (in->s.mode == M_INIT) fmu_ensure_initialized(in);
     if (MODEL_LAZY) {
         /* OpenModelica-like: only the derivatives are recomputed, and the "needs update" flag
@@ -171,6 +175,8 @@ fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t nx)
     if (me_guard(in, "fmi2GetContinuousStates", M_INIT | M_EVENT | M_CONT | M_TERMINATED | M_ERROR))
         return fmi2Error;
     if (check_array(in, "fmi2GetContinuousStates", x, nx, MODEL_NX, "x")) return fmi2Error;
+    if (EMPTY_STATE_ERROR && MODEL_NX == 0)  /* "empty_state_calls": "error" (Reference-FMUs-like) */
+        return fmu_error(in, "fmi2GetContinuousStates: this model has no continuous states");
     if (in->s.mode == M_INIT) fmu_ensure_initialized(in);
     memcpy(x, in->s.x, nx * sizeof(double));
     return fmi2OK;

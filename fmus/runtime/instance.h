@@ -59,6 +59,7 @@ extern const int meta_cs_euler;           /* "cs_integrator": "euler" (else RK4)
 extern const int meta_cs_grid;            /* "cs_step_mode": "grid" (Simulink GRT stepping) */
 extern const int meta_cs_output_lag;      /* "cs_outputs_at_step_start" (grid only) */
 extern const int meta_dd_fault;           /* "directional_fault": 0 none, 1 error, 2 wrong */
+extern const int meta_empty_state_error;  /* "empty_state_calls": "error" */
 #define MODEL_IDENTIFIER meta_identifier
 #define MODEL_GUID meta_guid
 #define MODEL_CAP_DIRECTIONAL meta_cap_directional
@@ -73,6 +74,7 @@ extern const int meta_dd_fault;           /* "directional_fault": 0 none, 1 erro
 #define CS_GRID meta_cs_grid
 #define CS_OUTPUT_LAG meta_cs_output_lag
 #define DD_FAULT meta_dd_fault
+#define EMPTY_STATE_ERROR meta_empty_state_error
 
 /* ---- instance ----------------------------------------------------------- */
 

@@ -140,6 +140,8 @@ class MeLoop:
         self._now.value = t
         if (r := self._set_time_now()) > 1:
             self._fail("set_time", t, r)
+        if not buf.nx:   # no state: the Reference-FMUs refuse even an empty SetContinuousStates
+            return buf.dx_np.copy()
         buf.x_np[:] = x
         if (r := self._set_x_now()) > 1:
             self._fail("set_states", t, r)

@@ -143,6 +143,9 @@ def _serve(conn: multiprocessing.connection.Connection, path: str, options: dict
     try:
         from ..system import FmuSystem
         system = FmuSystem(path, **options)
+        system.traces_stay = False
+        system.adjoint_failure = ("the run is isolated in a worker process, and its trace's stage points "
+                                  "would need the worker's live instance")
     except BaseException as exc:  # noqa: BLE001 - reported to the parent, which raises it
         conn.send(("error", 0, _pack_exception(exc), []))
         return

@@ -1,0 +1,217 @@
+"""What the Modelica Association's Reference-FMUs (FMI 3.0) found in the harness, each on FMUs of our own
+that behave the same way (the Reference-FMUs themselves are not part of this repository; see
+docs/results.md §18 for the run against them):
+
+* a model without continuous states that refuses even an empty ``fmi3SetContinuousStates``
+  (``AddStrict``: the ``empty_state_calls = "error"`` quirk) was not simulated by RK4;
+* Binary inputs and outputs (Feedthrough) stopped the harness when it opened the FMU;
+* ``gradcheck`` failed a true zero gradient met by zero differences (cosine 0/0), and moved searched
+  parameters that the adjoint makes no claim about (the run's own check does not move them);
+* ``--isolate`` on an FMU with adjoint derivatives stopped the gradient (the trace's stage points
+  need the worker's live instance).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import shutil
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from cli_run import cli, one_error_line
+from fmpy import extract, read_model_description, simulate_fmu
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi3 import FMU3Model
+
+from fmu_falsifier.errors import FmuError
+from fmu_falsifier.fmu import FmuSystem
+from fmu_falsifier.fmu.state.isolated import IsolatedSystem
+from fmu_falsifier.gradients.adjoint import gradient
+from fmu_falsifier.gradients.verify import verify_gradient
+from fmu_falsifier.signals import Candidate
+from fmu_falsifier.spec import load_spec
+from fmu_falsifier.stl import parse, robustness
+
+ROOT = Path(__file__).resolve().parent.parent
+BUILD = ROOT / "fmus" / "build"
+pytestmark = pytest.mark.skipif(not (BUILD / "fmi3" / "AddStrict.fmu").exists(),
+                                reason="FMUs not built: run python fmus/build.py")
+
+
+def fmi3(name: str) -> Path:
+    return BUILD / "fmi3" / f"{name}.fmu"
+
+
+# ---- a model without states ---------------------------------------------------------------------
+
+def test_addstrict_refuses_empty_state_calls_as_the_reference_fmus_do():
+    """The quirk is real: fmpy's raw fmi3SetContinuousStates with no states fails on AddStrict."""
+    path = fmi3("AddStrict")
+    md = read_model_description(path)
+    unzipped = extract(path)
+    try:
+        fmu = FMU3Model(guid=md.instantiationToken, unzipDirectory=unzipped,
+                        modelIdentifier=md.modelExchange.modelIdentifier, instanceName="strict")
+        fmu.instantiate()
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        fmu.enterContinuousTimeMode()
+        with pytest.raises(FMICallException, match="fmi3SetContinuousStates"):
+            fmu.setContinuousStates((ctypes.c_double * 1)(), 0)
+        fmu.freeInstance()   # the instance is in its error state now
+    finally:
+        shutil.rmtree(unzipped, ignore_errors=True)
+
+
+@pytest.mark.parametrize("version", ["2", "3"])
+@pytest.mark.parametrize("solver", ["rk4", "dopri5", "cvode"])
+def test_a_model_without_states_simulates_on_every_solver(version, solver):
+    path = fmi3("AddStrict") if version == "3" else BUILD / "AddStrict.fmu"
+    times = np.linspace(0.0, 1.0, 11)
+    u1 = 0.2 + 0.5 * times
+    with FmuSystem(path) as s:
+        tr = s.simulate({"u1": u1}, times, solver=solver)
+    ref = simulate_fmu(str(path), stop_time=1.0, output_interval=0.1, fmi_type="ModelExchange",
+                       input=np.array(list(zip(times, u1, np.full(11, 0.3), strict=True)),
+                                      dtype=[("time", float), ("u1", float), ("u2", float)]),
+                       output=["y"])
+    np.testing.assert_allclose(tr["y"], u1 + 0.3, rtol=1e-12)
+    np.testing.assert_allclose(tr["y"], np.interp(times, ref["time"], ref["y"]), rtol=1e-9)
+
+
+def test_check_falsifies_a_model_without_states_by_rk4(tmp_path):
+    spec = tmp_path / "strict.toml"
+    spec.write_text(f'''name = "strict"
+fmu = "{fmi3('AddStrict')}"
+horizon = 1.0
+grid = 0.1
+
+[simulation]
+solver = "rk4"
+
+[inputs.u1]
+range = [0.0, 1.0]
+
+[inputs.u2]
+range = [0.0, 1.0]
+
+[requirements.sum]
+formula = "always[0,1] (y <= 1.8)"
+''', encoding="utf-8")
+    proc = cli("check", spec)
+    assert proc.returncode == 1, (proc.stdout, proc.stderr)
+    assert "FALSIFIED\tstrict/sum" in proc.stdout and "Traceback" not in proc.stderr
+
+
+# ---- Binary variables ---------------------------------------------------------------------------
+
+BINARY = ('<Binary name="blob_in" valueReference="900" causality="input" variability="discrete">'
+          '<Start value="00ff"/></Binary>\n'
+          '    <Binary name="blob_out" valueReference="901" causality="output" variability="discrete"/>\n')
+
+
+def with_binary_variables(src: Path, dest: Path) -> Path:
+    """``src`` with a Binary input and output declared (the binary never hears of them: a harness
+    that leaves Binary variables alone never calls it with their value references)."""
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dest, "w", zipfile.ZIP_DEFLATED) as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename == "modelDescription.xml":
+                text = data.decode("utf-8")
+                text = text.replace("</ModelVariables>", f"    {BINARY}  </ModelVariables>", 1)
+                text = text.replace("<ModelStructure>", '<ModelStructure>\n    <Output valueReference="901"/>', 1)
+                data = text.encode("utf-8")
+            zout.writestr(item, data)
+    return dest
+
+
+def test_binary_inputs_and_outputs_are_not_signals(tmp_path):
+    path = with_binary_variables(fmi3("LinearTest"), tmp_path / "LinearTestBinary.fmu")
+    assert {v.type for v in read_model_description(path).modelVariables} >= {"Binary"}
+    times = np.linspace(0.0, 2.0, 101)
+    with FmuSystem(fmi3("LinearTest")) as plain, FmuSystem(path) as s:
+        assert "blob_in" not in s.input_names and "blob_out" not in s.output_names
+        assert s.input_names == plain.input_names and s.output_names == plain.output_names
+        u = {n: 0.1 * np.sin(times) for n in s.input_names}
+        a, b = s.simulate(u, times), plain.simulate(u, times)
+        for y in plain.output_names:
+            np.testing.assert_array_equal(a[y], b[y])
+    info = cli("info", path)
+    assert info.returncode == 0 and "Traceback" not in info.stderr, info.stderr
+
+
+# ---- gradcheck -----------------------------------------------------------------------------------
+
+def test_gradcheck_passes_a_true_zero_gradient(tmp_path):
+    """The quantizer's output is piecewise constant: the gradient is 0 and so are the differences."""
+    spec = tmp_path / "quantizer.toml"
+    spec.write_text(f'''name = "quantizer"
+fmu = "{BUILD / 'Quantizer.fmu'}"
+horizon = 2.0
+grid = 0.02
+
+[simulation]
+solver = "rk4"
+
+[inputs.u]
+range = [0.0, 1.0]
+nominal = 0.37
+
+[requirements.level]
+formula = "always[0,2] (yq <= 10)"
+''', encoding="utf-8")
+    proc = cli("gradcheck", spec, "--mode", "discrete")
+    assert proc.returncode == 0, (proc.stdout, proc.stderr)
+    assert "gradient OK: cosine 1.0000000" in proc.stdout and "largest relative error 0" in proc.stdout
+
+
+def test_gradcheck_leaves_searched_parameters_alone():
+    """vanderpol_fmi3 away from its equilibrium, where the damping mu (a parameter the adjoint has
+    no entry for) moves the cost: only x0 and x1 are checked, as the run's own check does."""
+    problem = load_spec(ROOT / "specs" / "vanderpol_fmi3.toml").problem("within_2")
+    assert list(problem.initial.names) == ["x0", "x1", "mu"]
+    cand = Candidate(np.array([0.5, -0.3, 1.2]), np.zeros((0, len(problem.times))))
+    res = verify_gradient(problem, cand, mode="discrete")
+    assert res.ok and res.cosine > 0.9999, res.verdict
+    assert res.coordinates and res.directions == 2
+
+
+def test_gradcheck_over_parameters_only_says_it_checked_nothing(tmp_path):
+    text = (ROOT / "specs" / "vanderpol_fmi3.toml").read_text(encoding="utf-8")
+    spec = tmp_path / "mu_only.toml"
+    spec.write_text(text.replace('fmu = "../fmus/build/fmi3/VanDerPol.fmu"', f'fmu = "{fmi3("VanDerPol")}"')
+                    .replace("x0 = [-1.0, 1.0]", "x0 = 0.5").replace("x1 = [-1.0, 1.0]", "x1 = -0.3"),
+                    encoding="utf-8")
+    proc = cli("gradcheck", spec, "--requirement", "within_2")
+    assert proc.returncode == 0, (proc.stdout, proc.stderr)
+    assert "gradient not checked: it makes no claim about the searched variables" in proc.stdout
+
+
+# ---- isolation ------------------------------------------------------------------------------------
+
+def test_check_isolated_on_an_fmu_with_adjoint_derivatives(tmp_path):
+    """In a worker process the traces travel without the instance: the adjoint storage is not chosen
+    (the stage Jacobians are), and asking for it says why in one line."""
+    proc = cli("check", ROOT / "specs" / "vanderpol_fmi3.toml", "--isolate", "--json")
+    assert proc.returncode == 1, (proc.stdout, proc.stderr)
+    assert "Traceback" not in proc.stderr and "no live instance" not in proc.stderr + proc.stdout
+    text = (ROOT / "specs" / "vanderpol_fmi3.toml").read_text(encoding="utf-8")
+    spec = tmp_path / "vdp3_adjoint.toml"
+    spec.write_text(text.replace('fmu = "../fmus/build/fmi3/VanDerPol.fmu"', f'fmu = "{fmi3("VanDerPol")}"')
+                    .replace("grid = 0.02", 'grid = 0.02\n\n[simulation]\ngradient_storage = "adjoint"'),
+                    encoding="utf-8")
+    assert cli("check", spec).returncode == 1
+    line = one_error_line(cli("check", spec, "--isolate"))
+    assert "vdp3_adjoint.toml: [simulation] gradient_storage = \"adjoint\"" in line and "--isolate" in line
+    iso = IsolatedSystem(fmi3("VanDerPol"))   # through the API: the worker picks the stage Jacobians
+    try:
+        tr = iso.simulate({}, np.linspace(0.0, 1.0, 51), record_stages=True)
+        assert tr.info["gradient_storage"] == "dense"
+        g = gradient(tr, robustness(parse("always[0,1] (x0 <= 3)"), tr), mode="discrete", initial_states=["x0", "x1"])
+        assert np.all(np.isfinite(g.dx0)) and np.abs(g.dx0).max() > 0
+        with pytest.raises(FmuError, match="the run is isolated in a worker process"):
+            iso.simulate({}, np.linspace(0.0, 1.0, 51), record_stages=True, gradient_storage="adjoint")
+    finally:
+        iso.close()

@@ -192,7 +192,9 @@ QUIRK_KEYS = {
     "cs_outputs_at_step_start": (False, (False, True)),  # grid only: outputs lag one internal step
     "needs_execution_tool": (False, (False, True)),  # needsExecutionTool="true" (pythonfmu-like)
     "model_structure_dependencies": (True, (False, True)),  # false: no dependencies attributes
-    "directional_fault": ("none", ("none", "error", "wrong")),  # a broken fmi2GetDirectionalDerivative
+    # a broken fmi2GetDirectionalDerivative; "state_outputs": the partials of an output that is a state
+    # are 0 (the FMI 3.0 Reference-FMUs' VanDerPol: its getPartialDerivative knows no such row)
+    "directional_fault": ("none", ("none", "error", "wrong", "state_outputs")),
     # "error": a model without continuous states refuses even empty state calls (the Reference-FMUs'
     # fmi3SetContinuousStates / GetContinuousStateDerivatives / GetContinuousStates)
     "empty_state_calls": ("accept", ("accept", "error")),
@@ -658,7 +660,7 @@ def gen_meta_source(m: Model, fmi3: bool = False) -> str:
         f"const int meta_cs_euler = {int(quirk(m, 'cs_integrator') == 'euler')};",
         f"const int meta_cs_grid = {int(quirk(m, 'cs_step_mode') == 'grid')};",
         f"const int meta_cs_output_lag = {int(bool(quirk(m, 'cs_outputs_at_step_start')))};",
-        f"const int meta_dd_fault = {('none', 'error', 'wrong').index(quirk(m, 'directional_fault'))};",
+        f"const int meta_dd_fault = {QUIRK_KEYS['directional_fault'][1].index(quirk(m, 'directional_fault'))};",
         f"const int meta_empty_state_error = {int(quirk(m, 'empty_state_calls') == 'error')};",
         *([_c_array("unsigned char", "meta3_vr_type", [T3_CODES.get(v.fmi3_type or v.vtype, 0) for v in by_vr]),
            f"const unsigned int meta3_vr_time = {m.n_vr};"] if fmi3 else []),

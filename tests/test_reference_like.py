@@ -14,6 +14,7 @@ docs/results.md §18 for the run against them):
 from __future__ import annotations
 
 import ctypes
+import json
 import shutil
 import zipfile
 from pathlib import Path
@@ -215,3 +216,37 @@ def test_check_isolated_on_an_fmu_with_adjoint_derivatives(tmp_path):
             iso.simulate({}, np.linspace(0.0, 1.0, 51), record_stages=True, gradient_storage="adjoint")
     finally:
         iso.close()
+
+
+# ---- an output that is a state -------------------------------------------------------------------
+
+@pytest.mark.parametrize("version", ["2", "3"])
+def test_an_output_that_is_a_state_is_its_unit_row_whatever_the_fmu_says(version, tmp_path):
+    """VanDerPolRef's directional (and FMI 3.0 adjoint) derivatives give 0 for the outputs x0, x1,
+    which are the states themselves (the Reference-FMUs' VanDerPol does): the harness does not ask
+    the FMU for those rows, so C is the identity and the gradients work, as on VanDerPol."""
+    path = fmi3("VanDerPolRef") if version == "3" else BUILD / "VanDerPolRef.fmu"
+    with FmuSystem(path) as s:
+        times = np.linspace(0.0, 2.0, 101)
+        tr = s.simulate({}, times)
+        x0 = s.variables["x0"].value_reference
+        raw = s.instance.fmu.getDirectionalDerivative([x0], [x0], [1.0])   # the quirk is real
+        assert list(raw) == [0.0]
+        lin = s.linearize(tr, times=[1.0], method="directional")
+        np.testing.assert_array_equal(lin.C[0], np.eye(2))
+    good = fmi3("VanDerPol") if version == "3" else BUILD / "VanDerPol.fmu"
+    spec_name = "vanderpol_fmi3.toml" if version == "3" else "vanderpol.toml"
+    text = (ROOT / "specs" / spec_name).read_text(encoding="utf-8")
+    rel = 'fmu = "../fmus/build/fmi3/VanDerPol.fmu"' if version == "3" else 'fmu = "../fmus/build/VanDerPol.fmu"'
+    assert rel in text
+    margins = {}
+    for label, fmu in (("ref", path), ("good", good)):
+        spec = tmp_path / f"{label}.toml"
+        spec.write_text(text.replace(rel, f'fmu = "{fmu}"'), encoding="utf-8")
+        check = cli("gradcheck", spec, "--requirement", "within_2")
+        assert check.returncode == 0 and "gradient OK: cosine 1.0000000" in check.stdout, check.stdout
+        assert ("Jacobians adjoint" if version == "3" else "Jacobians directional") in check.stdout
+        run = cli("check", spec, "--requirement", "within_2", "--json")
+        assert run.returncode == 1, run.stderr
+        margins[label] = json.loads(run.stdout)["verdicts"][0]["margin"]["estimate"]
+    assert margins["ref"] == pytest.approx(margins["good"], rel=1e-9)

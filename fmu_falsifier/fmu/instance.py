@@ -370,7 +370,15 @@ class Buffers:
         self.real_input = np.array([k in FLOAT_KINDS for k in input_kinds], dtype=bool)
         #: the inputs fmi?SetFloat64 (FMI 2.0: fmi2SetReal) sets (not a Float32)
         self.float64_input = np.array([k in REAL_KINDS for k in input_kinds], dtype=bool)
-        self.unknown_rows = np.concatenate([np.arange(nx), nx + np.flatnonzero(self.real_output)]).astype(int)
+        #: for each row of ``[[A, B], [C, D]]``, the state an output row *is* (the same value reference:
+        #: the FMI 3.0 Reference-FMUs declare a state an output), else -1. Such a row is the unit row of
+        #: that state by definition: the FMU is not asked for it (the Reference VanDerPol's partial
+        #: derivative of x0 by x0 is 0)
+        state_index = {int(v): i for i, v in enumerate(state_vr)}
+        self.row_alias = np.array([-1] * nx + [state_index.get(int(v), -1) if r else -1
+                                               for v, r in zip(output_vr, self.real_output, strict=True)], dtype=int)
+        asked = self.real_output & (self.row_alias[nx:] < 0)
+        self.unknown_rows = np.concatenate([np.arange(nx), nx + np.flatnonzero(asked)]).astype(int)
         #: inputs settable in continuous-time mode (Real, continuous variability)
         self.ct_input = self.real_input & np.asarray(input_continuous if input_continuous is not None
                                                      else [True] * nu, dtype=bool).reshape(nu)
@@ -389,8 +397,7 @@ class Buffers:
         self.input_vr = vr_array(input_vr)
         self.output_vr = vr_array(output_vr)
         # directional derivatives: unknowns = derivatives then outputs; knowns = states then inputs
-        self.unknown_vr = vr_array(tuple(der_vr) + tuple(v for v, r in zip(output_vr, self.real_output,
-                                                                                strict=True) if r))
+        self.unknown_vr = vr_array(tuple(der_vr) + tuple(v for v, r in zip(output_vr, asked, strict=True) if r))
         self.known_vr = vr_array(tuple(state_vr) + tuple(input_vr))
         self.n_unknown = len(self.unknown_rows)
         self.seed = (_Real * max(nx + nu, 1))()

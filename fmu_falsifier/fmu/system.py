@@ -35,7 +35,7 @@ from .linear.linearization import Linearization
 from .loops.cosim import run_cs
 from .loops.integrate import MeLoop, RunRequest
 from .protocol import VariableNames
-from .variables import integer_limits_problem, read_structure, read_variables, start_number
+from .variables import NOT_SIGNALS, harness_type, integer_limits_problem, read_structure, read_variables, start_number
 
 CROSS_CHECK_RTOL = 1e-5
 
@@ -185,7 +185,7 @@ class FmuSystem(VariableNames):
         s = self.structure
         knowns = list(s.states) + list(s.inputs)
         index = {name: j for j, name in enumerate(knowns)}
-        fmu_outputs = [o for o in md.outputs if o.variable.type != "String"]
+        fmu_outputs = [o for o in md.outputs if harness_type(o.variable.type) not in NOT_SIGNALS]
         rows = list(md.derivatives) + fmu_outputs
         if len(rows) != len(s.states) + s.n_fmu_outputs:
             return None
@@ -207,6 +207,10 @@ class FmuSystem(VariableNames):
                     pattern[i] = True  # depends on something that is neither state nor input
                     break
         pattern[:, len(s.states):] &= self._buf.real_input[None, :]
+        for r, i in enumerate(self._buf.row_alias):   # an output that is a state: its own entry, whatever is declared
+            if i >= 0:
+                pattern[r] = False
+                pattern[r, i] = True
         col = jacobian.Coloring(pattern, s.state_vr + s.input_vr)
         return col if len(col.groups) < len(knowns) else None
 

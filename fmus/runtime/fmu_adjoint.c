@@ -226,6 +226,7 @@ fmi2Status fmu_adjoint(instance *in, fmus_tape *tape, const char *fn, const fmi2
     for (size_t k = 0; k < nUnknown; k++) {
         int kind = meta_vr_kind[unknowns[k]], i = meta_vr_index[unknowns[k]];
         const dual *d = kind == VK_DER ? &dx[i] : kind == VK_OUTPUT ? &y[i] : &y[meta_x_output[i]];
+        if (kind == VK_STATE && DD_FAULT == 3) continue; /* "state_outputs": that row is 0 */
         if (d->id >= 0) adj[d->id] += seed[k] * d->s;
     }
     const int n_leaf = MODEL_NX + MODEL_NU;

@@ -197,7 +197,7 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
         int kind = meta_vr_kind[vUnknown_ref[k]], i = meta_vr_index[vUnknown_ref[k]];
         if (kind == VK_DER) dvUnknown[k] = dx[i].d;
         else if (kind == VK_OUTPUT) dvUnknown[k] = y[i].d;
-        else dvUnknown[k] = y[meta_x_output[i]].d;
+        else dvUnknown[k] = DD_FAULT == 3 ? 0.0 : y[meta_x_output[i]].d; /* "state_outputs": 0 */
     }
     return st;
 }

@@ -58,7 +58,7 @@ extern const int meta_lazy;               /* "lazy_evaluation": OpenModelica-lik
 extern const int meta_cs_euler;           /* "cs_integrator": "euler" (else RK4) */
 extern const int meta_cs_grid;            /* "cs_step_mode": "grid" (Simulink GRT stepping) */
 extern const int meta_cs_output_lag;      /* "cs_outputs_at_step_start" (grid only) */
-extern const int meta_dd_fault;           /* "directional_fault": 0 none, 1 error, 2 wrong */
+extern const int meta_dd_fault;           /* "directional_fault": 0 none, 1 error, 2 wrong, 3 state_outputs */
 extern const int meta_empty_state_error;  /* "empty_state_calls": "error" */
 #define MODEL_IDENTIFIER meta_identifier
 #define MODEL_GUID meta_guid

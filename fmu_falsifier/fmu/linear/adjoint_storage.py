@@ -187,5 +187,7 @@ class AdjointStages:
             self.inst.call("adjoint", unknowns, n_unk, self.known, self.nk, seed, sens)
             seed[r] = 0.0
             out[buf.unknown_rows[r], self.cols] = np.frombuffer(sens, dtype=float)[:self.nk]
+        for r in np.flatnonzero(buf.row_alias >= 0):   # an output that is a state: its unit row
+            out[r, buf.row_alias[r]] = 1.0
         self.calls += calls
         return out

@@ -94,6 +94,7 @@ class DirectionalCalls:
         nunk, nrows, nk = buf.n_unknown, buf.nx + buf.ny, buf.nx + buf.nu
         where = np.full(nrows, nunk)          # row of [[A, B], [C, D]] -> its column in sens (else the zero)
         where[buf.unknown_rows] = np.arange(nunk)
+        self.alias = buf.row_alias
         if coloring is not None:
             knowns = list(zip(coloring.vr, coloring.seeds, (len(g) for g in coloring.groups), strict=True))
             rows_of = [rows for rows, _ in coloring.scatter]
@@ -103,19 +104,31 @@ class DirectionalCalls:
             knowns = [((ctypes.c_uint * 1)(buf.known_vr[j]), one, 1) for j in buf.known_cols]
             rows_of = [np.arange(nrows) for _ in buf.known_cols]
             cols_of = [np.full(nrows, j) for j in buf.known_cols]
-        width = nunk + 1
+        width = nunk + 2                      # the FMU's sensitivities, then a zero and a one
         self.sens = np.zeros((max(len(knowns), 1), width))
+        self.sens[:, nunk + 1] = 1.0
         self.calls = []
         for g, (vr, seed, n) in enumerate(knowns):
             row = (ctypes.c_double * max(nunk, 1)).from_buffer(self.sens, g * width * self.sens.itemsize)
             self.calls.append(inst.prebound(self.FUNCTION, buf.unknown_vr, nunk, vr, n, seed, row))
-        self.src = np.concatenate([g * width + where[r] for g, r in enumerate(rows_of)] or [np.zeros(0, int)])
+        self.where = where
+        self.src = np.concatenate([self.sources(g, r, c) for g, (r, c) in enumerate(zip(rows_of, cols_of, strict=True))]
+                                  or [np.zeros(0, int)])
         rows = np.concatenate(rows_of or [np.zeros(0, int)]).astype(int)
         cols = np.concatenate(cols_of or [np.zeros(0, int)]).astype(int)
         self.dest = rows * nk + cols
         self.shape = (nrows, nk)
         self.flat = self.sens.reshape(-1)
         self.values_src: dict[int, tuple] = {}   # id(pattern) -> (pattern, where its values are in flat)
+
+    def sources(self, g: int, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """Where in the flat ``sens`` call ``g``'s entries ``(rows, cols)`` are: the FMU's value, or
+        for an output row that is a state (``Buffers.row_alias``) the one at its state, else the zero."""
+        width = self.sens.shape[1]
+        rows, cols = np.asarray(rows, int), np.asarray(cols, int)
+        alias = self.alias[rows]
+        at = np.where(alias < 0, self.where[rows], np.where(cols == alias, width - 1, width - 2))
+        return g * width + at
 
     @classmethod
     def of(cls, inst, buf, coloring: Coloring | None) -> DirectionalCalls:
@@ -296,10 +309,8 @@ def directional_values(inst, buf, coloring: Coloring, pattern: SparsePattern) ->
     if src is None or src[0] is not pattern:
         if len(pattern.group_rows) != len(calls.calls):
             raise ValueError("directional_values: the pattern is not the colouring's")
-        width = calls.sens.shape[1]
-        where = np.full(buf.nx + buf.ny, buf.n_unknown)
-        where[buf.unknown_rows] = np.arange(buf.n_unknown)
-        src = (pattern, np.concatenate([g * width + where[r] for g, r in enumerate(pattern.group_rows)]
+        src = (pattern, np.concatenate([calls.sources(g, r, pattern.cols[sl]) for g, (r, sl)
+                                        in enumerate(zip(pattern.group_rows, pattern.slices, strict=True))]
                                        or [np.zeros(0, int)]))
         calls.values_src = {id(pattern): src}
     return calls.run(inst)[src[1]]

@@ -49,8 +49,19 @@ def run_cs(system, inst, buf, req: RunRequest, state_vr) -> RunResult:
             break
         status, terminated, last = inst.do_step(float(t), float(times[k + 1] - t))
         if terminated:   # terminateSimulation (FMI 2.0: fmi2Discard and fmi2Terminated)
-            res = RunResult(X[:, :k + 1], Y[:, :k + 1])
-            res.termination = events.termination_note(last, inst.function_name("do_step"), float(t))
+            kept = k + 1
+            if abs(last - times[k + 1]) <= 1e-9 * max(1.0, abs(last)):
+                # the step was completed: its end is a grid point with valid values (fmpy records it too)
+                inst.time = float(times[k + 1])
+                if buf.ny:
+                    inst.get_values(buf.outputs, buf.y_np)
+                    Y[:, k + 1] = buf.y_np
+                if len(state_vr):
+                    inst.check("get_float64", get_real(c, svr, len(state_vr), sval))
+                    X[:, k + 1] = np.frombuffer(sval, dtype=float)[:len(state_vr)]
+                kept = k + 2
+            res = RunResult(X[:, :kept], Y[:, :kept])
+            res.termination = events.termination_note(last, inst.function_name("do_step"), float(times[kept - 1]))
             return res
         inst.check("do_step", status)
     if not np.all(np.isfinite(Y)):

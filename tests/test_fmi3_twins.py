@@ -118,7 +118,8 @@ def test_the_adjoint_storage_gives_the_dense_gradient_without_jacobians(name, fo
         adj = s.simulate(u, times, record_stages=True)          # auto: the FMU provides adjoint derivatives
         assert adj.info["gradient_storage"] == "adjoint" and adj.info["jacobian_method"] == "adjoint"
         nx, nu = len(s.state_names), len(s.input_names)
-        assert adj.stages.jac.shape[-1] == 1 + nx + nu < dense.stages.jac.shape[-2] * dense.stages.jac.shape[-1]
+        # each stage's point and the index of its FMU-state snapshot (the FMU can get and set its state)
+        assert adj.stages.jac.shape[-1] == 2 + nx + nu < dense.stages.jac.shape[-2] * dense.stages.jac.shape[-1]
         rob = robustness(req, dense)
         assert rob.critical_index > 0
         gd = gradient(dense, rob, mode="discrete")
@@ -132,16 +133,17 @@ def test_the_adjoint_storage_gives_the_dense_gradient_without_jacobians(name, fo
         assert not adj.info["jacobians"]
 
 
-def test_the_adjoint_storage_falls_back_after_a_run_with_events():
-    f3, _ = pair("SteamCondenser")
-    with FmuSystem(f3) as s:
-        times = np.linspace(0, 3.0, 301)
+def test_the_adjoint_storage_falls_back_after_a_run_with_events_without_fmu_state():
+    """Runs with events keep the adjoint storage where the FMU can get and set its state (snapshots,
+    tests/test_adjoint_events.py); without FMU state they fall back to stage Jacobians, saying why."""
+    times = np.linspace(0, 3.0, 301)
+    with FmuSystem(pair("SteamCondenserNoState")[0]) as s:
         tr = s.simulate({}, times, record_stages=True)
-        assert tr.events and tr.info["gradient_storage"] == "dense" and s.adjoint_failure
+        assert tr.events and tr.info["gradient_storage"] == "dense" and "FMU state" in s.adjoint_failure
         with pytest.raises(FmuError, match="gradient storage 'adjoint' is not possible: a run with events"):
             s.simulate({}, times, record_stages=True, gradient_storage="adjoint")
-    with FmuSystem(pair("BouncingBall")[0]) as s:
-        with pytest.raises(FmuError, match="not possible: the FMU has 2 event indicator"):
+    with FmuSystem(pair("BouncingBallNoState")[0]) as s:
+        with pytest.raises(FmuError, match="not possible: the FMU has 2 event indicator.*FMU state"):
             s.simulate({}, times, record_stages=True, gradient_storage="adjoint")
 
 

@@ -102,6 +102,8 @@ class Instance(abc.ABC):
         self.adapters: dict[str, Callable[[tuple], tuple]] = {}
         self.initialized = False
         self.fatal = False
+        #: set by :meth:`free`: nothing may be called on the instance any more (e.g. freeing FMU states)
+        self.freed = False
         #: per-instance state of the hot loops (e.g. :func:`~.jacobian.directional`'s prebound calls)
         self.hot: dict[str, Any] = {}
 
@@ -274,6 +276,7 @@ class Instance(abc.ABC):
 
     def free(self) -> None:
         LOGS.pop(self.instance_name, None)
+        self.freed = True
         try:
             self.fmu.freeInstance()
         except Exception:  # noqa: BLE001 - freeing a broken instance must not mask the real error

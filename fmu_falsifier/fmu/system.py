@@ -174,7 +174,7 @@ class FmuSystem(VariableNames):
         self.directional_failure: str | None = None
         self._used = False
         self._written: np.ndarray | None = None
-        #: counts initializations: what a trace's adjoint stage points check their instance against
+        #: counts initializations and adjoint snapshot restores: what a trace's stage points check their instance by
         self.run_id = 0
 
     def _coloring(self, md) -> jacobian.Coloring | None:
@@ -393,17 +393,25 @@ class FmuSystem(VariableNames):
                                "harness (states cannot be set); use a model-exchange FMU", fmu=self.name)
             res = run_cs(self, inst, self._buf, req, self._cs_state_vr())
         else:
+            again = dict(solver=solver, rtol=rtol, atol=atol, substeps=substeps, record_stages=record_stages,
+                         jacobians_at=jacobians_at, gradient_storage=gradient_storage,
+                         gradient_memory_mb=gradient_memory_mb)   # the keywords of a run again
+            def fallback(why: str) -> Trace:   # the adjoint storage cannot serve this run: stage Jacobians
+                self.adjoint_failure = why
+                if gradient_storage == ADJOINT:
+                    raise FmuError(f"gradient storage 'adjoint' is not possible: {why}", fmu=self.name)
+                return self.simulate(inputs, times, start, jacobian_method=jacobian_method, **again)
             try:
                 res = MeLoop(self, inst, self._buf).run(req, x0, next_event)
+            except adjoint_storage.SnapshotFailure as exc:
+                return fallback(str(exc))
             except FmuError as exc:
                 if jacobian_method != "auto" or method != "directional" or exc.function not in DIRECTIONAL:
                     raise
                 self.directional_failure = str(exc).splitlines()[0]
                 warnings.warn(f"{self.name}: {exc.function} failed ({self.directional_failure}); the FMU is "
                               "linearized by finite differences instead", RuntimeWarning, stacklevel=2)
-                return self.simulate(inputs, times, start, solver=solver, rtol=rtol, atol=atol, substeps=substeps,
-                                     record_stages=record_stages, jacobians_at=jacobians_at, jacobian_method="fd",
-                                     gradient_storage=gradient_storage, gradient_memory_mb=gradient_memory_mb)
+                return self.simulate(inputs, times, start, jacobian_method="fd", **again)
             if res.jumps and not self.capabilities.fmu_state:  # reset Jacobians by re-simulation (issue 14)
                 event_probes.resimulate_resets(
                     self, req, res.jumps, lambda: self.initialize(float(times[0]), float(times[-1]), start, w[:, 0],
@@ -414,17 +422,13 @@ class FmuSystem(VariableNames):
                 res.stages.segment = req.segment
                 res.stages.recompute = SegmentReplay(self, req, start, res.states, inner, res.checkpoints)
             if res.stages is not None and req.storage == ADJOINT:
-                if res.events or res.termination:   # the FMU's discrete state moved: stage points are not enough
-                    self.adjoint_failure = "a run with events (the stage points do not restore the discrete state)"
-                    if gradient_storage == ADJOINT:
-                        raise FmuError(f"gradient storage 'adjoint' is not possible: {self.adjoint_failure}",
-                                       fmu=self.name)
-                    return self.simulate(inputs, times, start, solver=solver, rtol=rtol, atol=atol, substeps=substeps,
-                                         record_stages=record_stages, jacobians_at=jacobians_at,
-                                         jacobian_method=jacobian_method, gradient_storage=gradient_storage,
-                                         gradient_memory_mb=gradient_memory_mb)
+                if res.events and not (res.snapshots and res.snapshots.states):
+                    # the FMU's discrete state moved and no snapshot restores it: stage points are not enough
+                    return fallback("a run with events on an FMU that cannot get and set its FMU state "
+                                    "(canGetAndSetFMUState is not true): the stage points do not restore the "
+                                    "discrete state")
                 init = (float(times[0]), float(times[-1]), start, w[:, 0], rtol if solver == "cvode" else None)
-                res.stages.adjoint = AdjointStages(self, inst, self._buf, init)
+                res.stages.adjoint = AdjointStages(self, inst, self._buf, init, res.snapshots)
                 method = ADJOINT
         kept = res.states.shape[1]
         info = {"start": start, "solver": solver, "rtol": rtol, "atol": atol, "substeps": substeps,
@@ -462,6 +466,7 @@ class FmuSystem(VariableNames):
             requested = "dense" if fits and req.jac_stages and req.solver == "rk4" else "auto"
         if req.jac_stages and adjoint_storage.chosen(self, req.solver, req.jac_method, requested):
             req.storage = choice = ADJOINT
+            req.snapshots = self.capabilities.fmu_state   # across events: FMU-state snapshots
         elif req.jac_stages:
             req.storage = choice = jacobian_storage.choose_storage(
                 requested, 4 * m * (n - 1), n - 1, nx, nx + ny, nx + nu, pattern, budget_mb,

@@ -17,6 +17,7 @@ simulation with ``record_stages``). Three storages of those Jacobians
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -73,7 +74,12 @@ def sparse_backward(st: Any, lam: np.ndarray, dw: np.ndarray, lo: int, hi: int, 
 
 
 def adjoint_backward(st: Any, lam: np.ndarray, dw: np.ndarray, lo: int, hi: int, offset: int) -> np.ndarray:
-    """The same sweep over the stage points of ``st``: the FMU's adjoint derivatives at each."""
+    """The same sweep over the stage points of ``st``: the FMU's adjoint derivatives at each (after a
+    run with events, each at its FMU-state snapshot). The grid intervals with a located event are
+    chained from their few steps' dense stage Jacobians, by adjoint calls at those steps' points
+    (``AdjointStages.event_pieces``), and the jumps are the probed ones, as with stored Jacobians."""
+    if getattr(st, "event_pieces", None) and jumps_enabled():
+        st = replace(st, event_pieces=st.adjoint.event_pieces(st.event_pieces))
     vjp = st.adjoint.vjp
     return _sweep(st, lam, dw, lo, hi, offset, lambda P: (lambda i, c: vjp(P[i], c)))
 

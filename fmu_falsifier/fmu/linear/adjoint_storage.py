@@ -2,21 +2,32 @@
 
 When the FMU declares ``providesAdjointDerivatives``, the RK4 run records only the point of each
 stage, ``(t, x, u)`` (``Stages.jac`` holds ``1 + nx + nu`` numbers per stage instead of an
-``(nx + ny) × (nx + nu)`` Jacobian), and the backward pass asks the FMU for each stage's
-vector–Jacobian product ``[A, B]ᵀ c = cᵀ ∂f/∂(x, u)`` with one ``fmi3GetAdjointDerivative`` call
-(unknowns: the state derivatives, seed ``c``; knowns: the states and the Float64 continuous
-inputs). Memory is a trajectory of stage states, not of Jacobians; the cost is one call per stage
-per gradient, the same count as the stage Jacobians' colouring would make of directional calls
-in one direction only.
+``(nx + ny) × (nx + nu)`` Jacobian; one more, the snapshot index below, on an FMU with FMU state),
+and the backward pass asks the FMU for each stage's vector–Jacobian product
+``[A, B]ᵀ c = cᵀ ∂f/∂(x, u)`` with one ``fmi3GetAdjointDerivative`` call (unknowns: the state
+derivatives, seed ``c``; knowns: the states and the Float64 continuous inputs). Memory is a
+trajectory of stage states, not of Jacobians; the cost is one call per stage per gradient, the
+same count as the stage Jacobians' colouring would make of directional calls in one direction only.
 
 The instance is put back at each stage point by ``set_time``/``set_inputs``/``set_states`` after the
-run, so the FMU's discrete state must be the one of the run: the storage is used for runs without
-events only (``FmuSystem`` falls back to the stored Jacobians when a run had one).
+run, so the FMU's discrete state must be the one the stage saw. Runs with events
+(:class:`Snapshots`, FMUs with ``canGetAndSetFMUState``): the run takes one FMU-state snapshot before
+its first event and one after each event, every stage point records which snapshot's discrete
+state it saw, and the backward pass restores that snapshot (``fmi3SetFMUState``) before setting
+the point whenever it differs from the one set last. The jumps at the events keep their probes
+(:mod:`~fmu_falsifier.fmu.hybrid.event_probes`), exactly as with stored stage Jacobians: our
+runtime's ``fmi3GetAdjointDerivative`` differentiates the continuous equations only, not the
+reset of an event iteration. An FMU without FMU state (or whose snapshot fails) falls back to the
+stored stage Jacobians after a run with events (``FmuSystem.adjoint_failure`` says why).
 """
 
 from __future__ import annotations
 
+import bisect
 import ctypes
+import math
+import weakref
+from dataclasses import replace
 
 import numpy as np
 
@@ -29,28 +40,36 @@ STORAGE = "adjoint"
 def chosen(system, solver: str, jac_method: str, requested: str) -> bool:
     """Whether a run of ``system`` keeps stage points for the FMU's adjoint derivatives instead of
     stage Jacobians: when asked for (``requested == "adjoint"``; refused in one line where
-    impossible), or on ``auto`` for an FMU that provides them, has no event indicators and has not
-    had an event in such a run (``system.adjoint_failure``)."""
-    why = None
-    if not system.capabilities.adjoint_derivatives:
-        why = "the FMU does not provide adjoint derivatives (providesAdjointDerivatives is not true)"
-    elif system.structure.n_event_indicators:
-        why = f"the FMU has {system.structure.n_event_indicators} event indicator(s)"
-    elif solver != "rk4":
-        why = f"solver {solver!r} has no RK4 stages"
-    elif system.adjoint_failure is not None:
-        why = system.adjoint_failure
+    impossible), or on ``auto`` where :func:`unavailable` finds nothing against it."""
+    why = unavailable(system, solver)
     if requested == STORAGE and why is not None:
         raise FmuError(f"gradient storage 'adjoint' is not possible: {why}", fmu=system.name)
     return requested == STORAGE or (requested == "auto" and why is None and jac_method == "directional")
 
 
+def unavailable(system, solver: str = "rk4") -> str | None:
+    """Why ``system``'s runs with ``solver`` cannot use the adjoint storage (``None``: they can): no
+    adjoint derivatives, event indicators without FMU state (no snapshot restores the discrete state
+    after an event), no RK4 stages, or a run that failed with it (``system.adjoint_failure``: events
+    without FMU state, a snapshot that failed)."""
+    n_z = system.structure.n_event_indicators
+    if not system.capabilities.adjoint_derivatives:
+        return "the FMU does not provide adjoint derivatives (providesAdjointDerivatives is not true)"
+    if n_z and not system.capabilities.fmu_state:
+        return (f"the FMU has {n_z} event indicator(s) and cannot get and set its FMU state (canGetAndSetFMUState "
+                "is not true), so the stage points cannot restore the discrete state after an event")
+    if solver != "rk4":
+        return f"solver {solver!r} has no RK4 stages"
+    return system.adjoint_failure
+
+
 class AdjointStages:
     """``[A, B]ᵀ c`` at recorded stage points of one FMU instance, by ``fmi3GetAdjointDerivative``."""
 
-    def __init__(self, system, inst, buf, initialization: tuple) -> None:
+    def __init__(self, system, inst, buf, initialization: tuple, snapshots: Snapshots | None = None) -> None:
         """``initialization``: the run's ``FmuSystem.initialize`` arguments, to re-initialize the
-        instance (start values, parameters) when another run has used it since."""
+        instance (start values, parameters) when another run has used it since; ``snapshots``: the
+        run's FMU-state snapshots (a run with events restores them instead)."""
         if not inst.has("adjoint"):
             raise FmuError("the adjoint gradient storage needs fmi3GetAdjointDerivative, which this FMU's "
                            f"binary does not export (FMI {inst.version})", fmu=system.name)
@@ -72,17 +91,52 @@ class AdjointStages:
         self.calls = 0
         self.initialization = initialization
         self.run = system.run_id
+        self.snapshots = snapshots
+        self.epoch = -1          # the snapshot set last (-1: none since the run)
+        self.restores = 0        # fmi3SetFMUState calls of the backward passes
+        self.pieces: dict[int, list] | None = None   # event_pieces(), once
 
     def _at(self, point: np.ndarray) -> None:
-        nx = self.nx
-        if self.system.run_id != self.run or self.system.instance is not self.inst:
+        nx, nu = self.nx, self.nu
+        snaps = self.snapshots
+        if snaps is not None and snaps.states:   # a run with events: the stage's discrete state from its snapshot
+            epoch = int(point[1 + nx + nu]) if len(point) > 1 + nx + nu else snaps.epoch_at(float(point[0]))
+            if epoch != self.epoch or self.system.run_id != self.run or self.system.instance is not self.inst:
+                self._restore(epoch)
+        elif self.system.run_id != self.run or self.system.instance is not self.inst:
             # another run since (other start values or parameters): this run's initialization again
             self.system.initialize(*self.initialization)
             if self.system.instance is not self.inst:
                 raise FmuError("the instance of this trace's run was replaced (after a fatal error); "
                                "simulate again for its adjoint derivatives", fmu=self.system.name)
             self.run = self.system.run_id
-        set_point(self.inst, self.buf, float(point[0]), point[1:1 + nx], point[1 + nx:1 + nx + self.nu])
+        set_point(self.inst, self.buf, float(point[0]), point[1:1 + nx], point[1 + nx:1 + nx + nu])
+
+    def _restore(self, epoch: int) -> None:
+        """Put the instance in snapshot ``epoch`` (``fmi3SetFMUState``: discrete state, parameters, mode)."""
+        system = self.system
+        if system.instance is not self.inst:
+            raise FmuError("the instance of this trace's run was replaced (after a fatal error); "
+                           "simulate again for its adjoint derivatives", fmu=system.name)
+        self.inst.lifecycle("set_fmu_state", self.snapshots.states[epoch])
+        system.mark_used()
+        # the instance now holds this run's state: another trace's stage points must restore or re-initialize
+        system.run_id += 1
+        self.run, self.epoch = system.run_id, epoch
+        self.restores += 1
+
+    def event_pieces(self, pieces: dict[int, list]) -> dict[int, list]:
+        """``Stages.event_pieces`` with each RK4 step's stage points replaced by its dense stage
+        Jacobians (the derivative rows: one adjoint call per state and stage, at the stage's
+        snapshot), as the interval chains of :mod:`fmu_falsifier.gradients.events` read them.
+
+        Only the few steps of the grid intervals with a located event are densified (once per
+        trace, kept here); every other stage stays a point."""
+        if self.pieces is None:
+            rows = range(self.nx)
+            self.pieces = {k: [replace(p, J=np.stack([self.dense(P, rows=rows) for P in p.J]))
+                               if hasattr(p, "K") else p for p in steps] for k, steps in pieces.items()}
+        return self.pieces
 
     def vjp(self, point: np.ndarray, c: np.ndarray) -> np.ndarray:
         """``[A, B]ᵀ c`` (length ``nx + nu``; zero for inputs not set in continuous-time mode) at ``point``."""
@@ -119,3 +173,63 @@ class AdjointStages:
             out[buf.unknown_rows[r], self.cols] = np.frombuffer(sens, dtype=float)[:self.nk]
         self.calls += calls
         return out
+
+
+class SnapshotFailure(FmuError):
+    """An FMU-state snapshot of the adjoint storage failed during the run (the run falls back)."""
+
+
+class Snapshots:
+    """The FMU-state snapshots of one run with the adjoint storage: one before its first event (the
+    discrete state since the start) and one after each event (``fmi3GetFMUState`` in continuous-time
+    mode, after the event iteration and its probes). ``epoch`` is the index of the one the run's
+    current stages see: what each stage point records. One snapshot per event, none per stage; they
+    are freed with the trace (or by :meth:`free`)."""
+
+    def __init__(self, inst, name: str) -> None:
+        self.inst, self.name = inst, name
+        self.states: list = []
+        #: from when each snapshot's discrete state holds (the first: from the start)
+        self.times: list[float] = []
+        self.epoch = 0
+        self.finalizer = weakref.finalize(self, free_states, inst, self.states)
+        self.finalizer.atexit = False
+
+    def before_event(self) -> None:
+        """Called as an event begins: the first one keeps the discrete state the run started with."""
+        if not self.states:
+            self.take(-math.inf)
+
+    def after_event(self, t: float) -> None:
+        """Called when the run leaves event mode at ``t``: the stages from here on see this snapshot."""
+        self.take(t)
+        self.epoch = len(self.states) - 1
+
+    def take(self, t: float) -> None:
+        """One ``fmi3GetFMUState``; a failure ends the run (:class:`SnapshotFailure`)."""
+        try:
+            self.states.append(self.inst.lifecycle("get_fmu_state"))
+        except FmuError as exc:
+            raise SnapshotFailure(f"an FMU-state snapshot for the adjoint storage failed ({exc})",
+                                  fmu=self.name, time=t if math.isfinite(t) else None) from exc
+        self.times.append(t)
+
+    def epoch_at(self, t: float) -> int:
+        """The snapshot of a grid point at ``t``: the last one taken at or before ``t`` (a grid point
+        records the values after its events)."""
+        return bisect.bisect_right(self.times, t) - 1
+
+    def free(self) -> None:
+        """Free the snapshots now (idempotent; otherwise when this object is dropped)."""
+        self.finalizer()
+
+
+def free_states(inst, states: list) -> None:
+    """``fmi3FreeFMUState`` of each of ``states`` while ``inst`` is alive (a freed or fatal instance: nothing)."""
+    if not inst.freed and not inst.fatal:
+        for state in states:
+            try:
+                inst.lifecycle("free_fmu_state", state)
+            except FmuError:
+                break
+    states.clear()

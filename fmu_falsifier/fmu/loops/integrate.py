@@ -41,6 +41,7 @@ from ...errors import FmuError
 from ..hybrid import event_probes, events
 from ..hybrid.events import Event, IndicatorWatch
 from ..linear import jacobian
+from ..linear.adjoint_storage import Snapshots
 from ..linear.jacobian import SparsePattern
 from ..linear.jacobian_storage import GridJacobians, Stages, keep_below, stage_buffer
 from .cvode import CvodeStepper
@@ -74,6 +75,7 @@ class RunRequest:
     pattern: SparsePattern | None = None
     segment: int = 0              # recompute storage: grid steps per replayed segment
     checkpoint_every: int = 0     # recompute storage: FMU state snapshots every this many grid points
+    snapshots: bool = False       # adjoint storage: an FMU-state snapshot at each event (adjoint_storage.Snapshots)
 
 
 @dataclass
@@ -88,6 +90,7 @@ class RunResult:
     checkpoints: dict[int, tuple] = field(default_factory=dict)
     jumps: list = field(default_factory=list)  # event_probes.EventJump per event (when linearizing)
     dopri5: dict | None = None  # Dopri5Stepper.stats() of a dopri5 run: does the tolerance bind?
+    snapshots: Snapshots | None = None  # the adjoint storage's FMU states at events (req.snapshots)
 
 
 class MeLoop:
@@ -118,6 +121,7 @@ class MeLoop:
         self.dopri5: Dopri5Stepper | None = None      # set by run for solver="dopri5"
         self._piece_step = self._rk4_step               # one piece of a grid interval: RK4 or dopri5
         self._stage_record = self._jacobian_here          # what a stage records: its Jacobian, or its point
+        self.snapshots: Snapshots | None = None          # the adjoint storage's snapshot at each event
         self.jacobian_seconds = 0.0                     # inside the Jacobians taken in the loop (timing)
         self.use_inputs(None)
 
@@ -212,10 +216,11 @@ class MeLoop:
         self.jacobian_seconds += time.perf_counter() - t0
         return J
 
-    @staticmethod
-    def _stage_point(t: float, x: np.ndarray, u: np.ndarray, method: str) -> np.ndarray:
-        """The ``adjoint`` storage's record of a stage: its point ``(t, x, u)`` (no FMI call)."""
-        return np.concatenate(([t], x, u))
+    def _stage_point(self, t: float, x: np.ndarray, u: np.ndarray, method: str) -> np.ndarray:
+        """The ``adjoint`` storage's record of a stage: its point ``(t, x, u)`` and, with snapshots, the
+        index of the one whose discrete state it sees (no FMI call)."""
+        s = self.snapshots
+        return np.concatenate(([t], x, u)) if s is None else np.concatenate(([t], x, u, [s.epoch]))
 
     # the run ---------------------------------------------------------------------------------
     def run(self, req: RunRequest, x0: np.ndarray, next_event: float | None) -> RunResult:
@@ -238,6 +243,8 @@ class MeLoop:
         stages = None
         self.pattern = req.pattern if req.storage == "sparse" else None
         self._stage_record = self._stage_point if req.storage == "adjoint" else self._jacobian_here
+        self.snapshots = res.snapshots = Snapshots(self.inst, self.sys.name) \
+            if req.snapshots and req.jac_stages and req.storage == "adjoint" else None
         if req.jac_stages:
             stages = new_stages(req, m, n, nx + ny, nx + self.buf.nu)
             res.stages = stages
@@ -400,6 +407,8 @@ class MeLoop:
         self.event_cause = None
         if self.dopri5 is not None:
             self.dopri5.forget()
+        if self.snapshots is not None:
+            self.snapshots.before_event()
         pre = event_probes.before_event(self, t, x, crossed, self.sys.capabilities.fmu_state) if self.probe else None
         update = events.event_mode(self.inst, self.buf, self.sys.name, x,
                                    self.set_discrete_inputs if self.discrete_inputs else None)
@@ -432,6 +441,8 @@ class MeLoop:
             if update.nominals_changed:
                 cvode.nominals = events.read_nominals(self.inst, self.buf)
             cvode.reset(t, x_new)
+        if self.snapshots is not None:
+            self.snapshots.after_event(t)
         return x_new, next_event
 
     def _advance(self, cvode, t0, t1, x, u, m, stages, k, req) -> np.ndarray:
@@ -570,6 +581,6 @@ def new_stages(req: RunRequest, m: int, n: int, nunk: int, nk: int) -> Stages:
         return Stages(m, h, stage_buffer((n - 1, m, 4, req.pattern.nnz)), [], storage="sparse", pattern=req.pattern)
     if req.storage == "recompute":
         return Stages(m, h, None, [], storage="recompute", pattern=req.pattern)
-    if req.storage == "adjoint":   # the stage points (t, x, u): 1 + nk numbers each
-        return Stages(m, h, stage_buffer((n - 1, m, 4, 1 + nk)), [], storage="adjoint")
+    if req.storage == "adjoint":   # the stage points (t, x, u), and with snapshots their index: 1 + nk (+ 1) numbers
+        return Stages(m, h, stage_buffer((n - 1, m, 4, 1 + nk + int(req.snapshots))), [], storage="adjoint")
     return Stages(m, h, stage_buffer((n - 1, m, 4, nunk, nk)), [])

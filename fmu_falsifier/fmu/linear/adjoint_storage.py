@@ -94,7 +94,6 @@ class AdjointStages:
         self.snapshots = snapshots
         self.epoch = -1          # the snapshot set last (-1: none since the run)
         self.restores = 0        # fmi3SetFMUState calls of the backward passes
-        self.pieces: dict[int, list] | None = None   # event_pieces(), once
 
     def _at(self, point: np.ndarray) -> None:
         nx, nu = self.nx, self.nu
@@ -130,13 +129,12 @@ class AdjointStages:
         Jacobians (the derivative rows: one adjoint call per state and stage, at the stage's
         snapshot), as the interval chains of :mod:`fmu_falsifier.gradients.events` read them.
 
-        Only the few steps of the grid intervals with a located event are densified (once per
-        trace, kept here); every other stage stays a point."""
-        if self.pieces is None:
-            rows = range(self.nx)
-            self.pieces = {k: [replace(p, J=np.stack([self.dense(P, rows=rows) for P in p.J]))
-                               if hasattr(p, "K") else p for p in steps] for k, steps in pieces.items()}
-        return self.pieces
+        Only the few steps of the grid intervals with a located event are densified, for one
+        backward pass (not kept: the trace holds stage points and snapshots only); every other
+        stage stays a point and takes one adjoint call."""
+        rows = range(self.nx)
+        return {k: [replace(p, J=np.stack([self.dense(P, rows=rows) for P in p.J])) if hasattr(p, "K") else p
+                    for p in steps] for k, steps in pieces.items()}
 
     def vjp(self, point: np.ndarray, c: np.ndarray) -> np.ndarray:
         """``[A, B]ᵀ c`` (length ``nx + nu``; zero for inputs not set in continuous-time mode) at ``point``."""

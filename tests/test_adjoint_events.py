@@ -108,6 +108,27 @@ def test_the_adjoint_storage_across_events_gives_the_stage_jacobians_gradient(tw
     assert len(st.snapshots.states) == len(adj.events) + (0 if adj.termination else 1)
 
 
+@pytest.mark.parametrize("name,inputs,formula", [
+    ("BouncingBall", {"F": lambda t: 2 * np.sin(0.9 * t + 1)}, "always[2.5,3] (h <= 0.5)"),
+    # a discrete-variability set point r that steps at 1.5 s: an input event (set in event mode)
+    ("DiscreteController", {"d": lambda t: 0.3 * np.sin(t), "r": lambda t: 1 + 0.5 * (t > 1.5)},
+     "always[2.5,3] (x <= 0.5)")])
+def test_the_adjoint_storage_across_events_with_substeps_and_input_events(twins, name, inputs, formula):
+    times = np.round(np.arange(301) * 0.01, 10)
+    u = {k: f(times) for k, f in inputs.items()}
+    req = Requirement.parse(formula).formula
+    with FmuSystem(twins[name]) as s:
+        for substeps in (1, 3):
+            runs = [s.simulate(u, times, record_stages=True, gradient_storage=g, substeps=substeps)
+                    for g in ("dense", "adjoint")]
+            assert runs[1].info["gradient_storage"] == "adjoint" and len(runs[1].events) >= 5
+            if name == "DiscreteController":
+                assert "input" in {e.kind for e in runs[1].info["events"]}
+            gd, ga = (gradient(tr, robustness(req, tr), mode="discrete", initial_states=s.state_names)
+                      for tr in runs)
+            assert relative(ga, gd) <= 1e-10, (substeps, relative(ga, gd))
+
+
 @pytest.mark.parametrize("name", DIFFERENTIABLE)
 def test_the_adjoint_storage_across_events_agrees_with_central_differences(twins, name):
     problem, cand = problem_and_candidate(twins[name], name)

@@ -125,7 +125,8 @@ class Stages:
     pattern: SparsePattern | None = None
     recompute: Callable[[int, int], Stages] | None = None
     segment: int = 0
-    #: ``adjoint`` storage: ``jac`` holds each stage's point ``(t, x, u)``; this gives ``[A, B]ᵀ c``
+    #: ``adjoint`` storage: ``jac`` holds each stage's point ``(t, x, u)`` (and, on an FMU with FMU state,
+    #: the index of the snapshot whose discrete state it saw; so do ``event_pieces``' steps); this gives ``[A, B]ᵀ c``
     #: there (:class:`~fmu_falsifier.fmu.linear.adjoint_storage.AdjointStages`, fmi3GetAdjointDerivative)
     adjoint: object | None = None
 

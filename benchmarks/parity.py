@@ -90,6 +90,8 @@ CASES: tuple[Case, ...] = (
                     "enable": 1.0 - _window(t, 1.0, 0.0, 2.2, 2.8), "law_in": 2.0 - _window(t, 1.0, 0.0, 0.5, 4.0)},
          {"window": 2, "default_law": 1, "Kp": 0.8, "label": "parity run"}),
     Case("VanDerPol", "no inputs", _none, {"mu": 1.5}),
+    Case("VanDerPolRef", "no inputs", _none, {"mu": 1.5},
+         note="its outputs' partial derivatives are 0 (as the Reference-FMUs' VanDerPol's); the values are right"),
     # exporter-like FMUs (tests/test_exporter_fmus.py): the same equations behind OpenModelica's lazy
     # outputs, a failing and a lying fmi2GetDirectionalDerivative; the stateless OpenModelica-like ones
     *(Case(name, "resonant force", _resonant, horizon=2.0, substeps=10,

@@ -35,7 +35,7 @@ from .linear.linearization import Linearization
 from .loops.cosim import run_cs
 from .loops.integrate import MeLoop, RunRequest
 from .protocol import VariableNames
-from .variables import NOT_SIGNALS, harness_type, integer_limits_problem, read_structure, read_variables, start_number
+from .variables import integer_limits_problem, read_structure, read_variables, start_number
 
 CROSS_CHECK_RTOL = 1e-5
 
@@ -166,7 +166,7 @@ class FmuSystem(VariableNames):
                             input_continuous=[v[u].variability == "continuous" for u in s.inputs],
                             types=self.instance_class.TYPES, output_arrays=[v[y].array for y in s.outputs])
         self._instance_name = instance_name or self.name
-        self.coloring = self._coloring(md) if sparse_jacobians else None
+        self.coloring = jacobian.coloring_from(md, self.structure, self._buf) if sparse_jacobians else None
         self.cross_check: dict | None = None
         #: why the adjoint storage cannot be used on this FMU (``None``: it can, if it has the derivatives)
         self.adjoint_failure: str | None = None
@@ -177,42 +177,8 @@ class FmuSystem(VariableNames):
         self.directional_failure: str | None = None
         self._used = False
         self._written: np.ndarray | None = None
-        #: counts initializations: what a trace's adjoint stage points check their instance against
+        #: counts initializations and adjoint snapshot restores: what a trace's stage points check their instance by
         self.run_id = 0
-
-    def _coloring(self, md) -> jacobian.Coloring | None:
-        """Column groups from ModelStructure dependencies; ``None`` when they give nothing to gain."""
-        s = self.structure
-        knowns = list(s.states) + list(s.inputs)
-        index = {name: j for j, name in enumerate(knowns)}
-        fmu_outputs = [o for o in md.outputs if harness_type(o.variable.type) not in NOT_SIGNALS]
-        rows = list(md.derivatives) + fmu_outputs
-        if len(rows) != len(s.states) + s.n_fmu_outputs:
-            return None
-        rows += [None] * len(s.recorded_locals)
-        pattern = np.ones((len(rows), len(knowns)), bool)
-        pattern[:, len(s.states):] &= self._buf.real_input[None, :]  # non-Real inputs: zero columns
-        for i, unknown in enumerate(rows):
-            if unknown is None or (i >= len(s.states) and not self._buf.real_output[i - len(s.states)]):
-                pattern[i] = False  # an Integer/Boolean/Enumeration output or recorded local: zero row
-                continue
-            if unknown.dependencies is None:
-                continue
-            pattern[i] = False
-            for v in unknown.dependencies:
-                if v.name in index:
-                    pattern[i, index[v.name]] = index[v.name] < len(s.states) or \
-                        bool(self._buf.real_input[index[v.name] - len(s.states)])
-                else:
-                    pattern[i] = True  # depends on something that is neither state nor input
-                    break
-        pattern[:, len(s.states):] &= self._buf.real_input[None, :]
-        for r, i in enumerate(self._buf.row_alias):   # an output that is a state: its own entry, whatever is declared
-            if i >= 0:
-                pattern[r] = False
-                pattern[r, i] = True
-        col = jacobian.Coloring(pattern, s.state_vr + s.input_vr)
-        return col if len(col.groups) < len(knowns) else None
 
     def close(self) -> None:
         if self._inst is not None:
@@ -400,17 +366,25 @@ class FmuSystem(VariableNames):
                                "harness (states cannot be set); use a model-exchange FMU", fmu=self.name)
             res = run_cs(self, inst, self._buf, req, self._cs_state_vr())
         else:
+            again = dict(solver=solver, rtol=rtol, atol=atol, substeps=substeps, record_stages=record_stages,
+                         jacobians_at=jacobians_at, gradient_storage=gradient_storage,
+                         gradient_memory_mb=gradient_memory_mb)   # the keywords of a run again
+            def fallback(why: str) -> Trace:   # the adjoint storage cannot serve this run: stage Jacobians
+                self.adjoint_failure = why
+                if gradient_storage == ADJOINT:
+                    raise FmuError(f"gradient storage 'adjoint' is not possible: {why}", fmu=self.name)
+                return self.simulate(inputs, times, start, jacobian_method=jacobian_method, **again)
             try:
                 res = MeLoop(self, inst, self._buf).run(req, x0, next_event)
+            except adjoint_storage.SnapshotFailure as exc:
+                return fallback(str(exc))
             except FmuError as exc:
                 if jacobian_method != "auto" or method != "directional" or exc.function not in DIRECTIONAL:
                     raise
                 self.directional_failure = str(exc).splitlines()[0]
                 warnings.warn(f"{self.name}: {exc.function} failed ({self.directional_failure}); the FMU is "
                               "linearized by finite differences instead", RuntimeWarning, stacklevel=2)
-                return self.simulate(inputs, times, start, solver=solver, rtol=rtol, atol=atol, substeps=substeps,
-                                     record_stages=record_stages, jacobians_at=jacobians_at, jacobian_method="fd",
-                                     gradient_storage=gradient_storage, gradient_memory_mb=gradient_memory_mb)
+                return self.simulate(inputs, times, start, jacobian_method="fd", **again)
             if res.jumps and not self.capabilities.fmu_state:  # reset Jacobians by re-simulation (issue 14)
                 event_probes.resimulate_resets(
                     self, req, res.jumps, lambda: self.initialize(float(times[0]), float(times[-1]), start, w[:, 0],
@@ -421,17 +395,13 @@ class FmuSystem(VariableNames):
                 res.stages.segment = req.segment
                 res.stages.recompute = SegmentReplay(self, req, start, res.states, inner, res.checkpoints)
             if res.stages is not None and req.storage == ADJOINT:
-                if res.events or res.termination:   # the FMU's discrete state moved: stage points are not enough
-                    self.adjoint_failure = "a run with events (the stage points do not restore the discrete state)"
-                    if gradient_storage == ADJOINT:
-                        raise FmuError(f"gradient storage 'adjoint' is not possible: {self.adjoint_failure}",
-                                       fmu=self.name)
-                    return self.simulate(inputs, times, start, solver=solver, rtol=rtol, atol=atol, substeps=substeps,
-                                         record_stages=record_stages, jacobians_at=jacobians_at,
-                                         jacobian_method=jacobian_method, gradient_storage=gradient_storage,
-                                         gradient_memory_mb=gradient_memory_mb)
+                if res.events and not (res.snapshots and res.snapshots.states):
+                    # the FMU's discrete state moved and no snapshot restores it: stage points are not enough
+                    return fallback("a run with events on an FMU that cannot get and set its FMU state "
+                                    "(canGetAndSetFMUState is not true): the stage points do not restore the "
+                                    "discrete state")
                 init = (float(times[0]), float(times[-1]), start, w[:, 0], rtol if solver == "cvode" else None)
-                res.stages.adjoint = AdjointStages(self, inst, self._buf, init)
+                res.stages.adjoint = AdjointStages(self, inst, self._buf, init, res.snapshots)
                 method = ADJOINT
         kept = res.states.shape[1]
         info = {"start": start, "solver": solver, "rtol": rtol, "atol": atol, "substeps": substeps,
@@ -469,6 +439,7 @@ class FmuSystem(VariableNames):
             requested = "dense" if fits and req.jac_stages and req.solver == "rk4" else "auto"
         if req.jac_stages and adjoint_storage.chosen(self, req.solver, req.jac_method, requested):
             req.storage = choice = ADJOINT
+            req.snapshots = self.capabilities.fmu_state   # across events: FMU-state snapshots
         elif req.jac_stages:
             req.storage = choice = jacobian_storage.choose_storage(
                 requested, 4 * m * (n - 1), n - 1, nx, nx + ny, nx + nu, pattern, budget_mb,

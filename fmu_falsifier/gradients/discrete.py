@@ -17,6 +17,7 @@ simulation with ``record_stages``). Three storages of those Jacobians
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -73,8 +74,13 @@ def sparse_backward(st: Any, lam: np.ndarray, dw: np.ndarray, lo: int, hi: int, 
 
 
 def adjoint_backward(st: Any, lam: np.ndarray, dw: np.ndarray, lo: int, hi: int, offset: int) -> np.ndarray:
-    """The same sweep over the stage points of ``st``: the FMU's adjoint derivatives at each, one
-    step at a time by ``AdjointStages.step_vjp`` (the RK4 step's arithmetic in the call's buffers)."""
+    """The same sweep over the stage points of ``st``: the FMU's adjoint derivatives at each (after a
+    run with events, each at its FMU-state snapshot), one step at a time by ``AdjointStages.step_vjp``
+    (the RK4 step's arithmetic in the call's buffers). The grid intervals with a located event are
+    chained from their few steps' dense stage Jacobians, by adjoint calls at those steps' points
+    (``AdjointStages.event_pieces``), and the jumps are the probed ones, as with stored Jacobians."""
+    if getattr(st, "event_pieces", None) and jumps_enabled():
+        st = replace(st, event_pieces=st.adjoint.event_pieces(st.event_pieces))
     step_vjp = st.adjoint.step_vjp
     for k in range(hi - 1, lo - 1, -1):
         lam, done = _event_interval(st, lam, dw, k, offset)

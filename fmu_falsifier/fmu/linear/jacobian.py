@@ -17,6 +17,8 @@ from collections.abc import Callable
 
 import numpy as np
 
+from ..variables import NOT_SIGNALS, harness_type
+
 FD_REL_STEP = 6e-6  # ~ cbrt(machine epsilon): the optimum for central differences
 
 
@@ -74,6 +76,43 @@ class Coloring:
                 rows.extend(r)
                 cols.extend([j] * len(r))
             self.scatter.append((np.array(rows, int), np.array(cols, int)))
+
+
+def coloring_from(md, structure, buf) -> Coloring | None:
+    """The colouring of ``[[A, B], [C, D]]`` from ``md``'s ModelStructure dependencies (``structure``:
+    the FMU's :class:`~fmu_falsifier.fmu.variables.Structure`, ``buf`` its Buffers); ``None`` when
+    it gives nothing to gain."""
+    s = structure
+    knowns = list(s.states) + list(s.inputs)
+    index = {name: j for j, name in enumerate(knowns)}
+    fmu_outputs = [o for o in md.outputs if harness_type(o.variable.type) not in NOT_SIGNALS]
+    rows = list(md.derivatives) + fmu_outputs
+    if len(rows) != len(s.states) + s.n_fmu_outputs:
+        return None
+    rows += [None] * len(s.recorded_locals)
+    pattern = np.ones((len(rows), len(knowns)), bool)
+    pattern[:, len(s.states):] &= buf.real_input[None, :]  # non-Real inputs: zero columns
+    for i, unknown in enumerate(rows):
+        if unknown is None or (i >= len(s.states) and not buf.real_output[i - len(s.states)]):
+            pattern[i] = False  # an Integer/Boolean/Enumeration output or recorded local: zero row
+            continue
+        if unknown.dependencies is None:
+            continue
+        pattern[i] = False
+        for v in unknown.dependencies:
+            if v.name in index:
+                pattern[i, index[v.name]] = index[v.name] < len(s.states) or \
+                    bool(buf.real_input[index[v.name] - len(s.states)])
+            else:
+                pattern[i] = True  # depends on something that is neither state nor input
+                break
+    pattern[:, len(s.states):] &= buf.real_input[None, :]
+    for r, i in enumerate(buf.row_alias):   # an output that is a state: its own entry, whatever is declared
+        if i >= 0:
+            pattern[r] = False
+            pattern[r, i] = True
+    col = Coloring(pattern, s.state_vr + s.input_vr)
+    return col if len(col.groups) < len(knowns) else None
 
 
 class DirectionalCalls:

@@ -125,7 +125,8 @@ class Stages:
     pattern: SparsePattern | None = None
     recompute: Callable[[int, int], Stages] | None = None
     segment: int = 0
-    #: ``adjoint`` storage: ``jac`` holds each stage's point ``(t, x, u)``; this gives ``[A, B]ᵀ c``
+    #: ``adjoint`` storage: ``jac`` holds each stage's point ``(t, x, u)`` (and, on an FMU with FMU state,
+    #: the index of the snapshot whose discrete state it saw; so do ``event_pieces``' steps); this gives ``[A, B]ᵀ c``
     #: there (:class:`~fmu_falsifier.fmu.linear.adjoint_storage.AdjointStages`, fmi3GetAdjointDerivative)
     adjoint: object | None = None
 
@@ -191,3 +192,16 @@ def keep_below(jac: MutableMapping, kept: int) -> MutableMapping:
     if isinstance(jac, GridJacobians):
         return jac.keep_below(kept)
     return {k: v for k, v in jac.items() if k < kept}
+
+
+def new_stages(req, m: int, n: int, nunk: int, nk: int) -> Stages:
+    """Empty stage storage for ``n - 1`` grid steps of ``m`` substeps in ``req.storage`` (``req``: the
+    run's ``loops.integrate.RunRequest``: its times, storage, pattern and snapshots)."""
+    h = np.diff(req.times) / m
+    if req.storage == "sparse":
+        return Stages(m, h, stage_buffer((n - 1, m, 4, req.pattern.nnz)), [], storage="sparse", pattern=req.pattern)
+    if req.storage == "recompute":
+        return Stages(m, h, None, [], storage="recompute", pattern=req.pattern)
+    if req.storage == "adjoint":   # the stage points (t, x, u), and with snapshots their index: 1 + nk (+ 1) numbers
+        return Stages(m, h, stage_buffer((n - 1, m, 4, 1 + nk + int(req.snapshots))), [], storage="adjoint")
+    return Stages(m, h, stage_buffer((n - 1, m, 4, nunk, nk)), [])

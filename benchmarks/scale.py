@@ -54,6 +54,9 @@ the heat rod's 35 s / 0.01 s: there the FMI 2.0 gradient would take 14,000 stage
   adjoint: 1); ``adj_calls``: ``fmi3GetAdjointDerivative`` calls in all, i.e. one per stage back from t*
   plus ``nx + ny`` for the dense Jacobian at t* when t* is not the last grid point (the run takes the
   last point's by directional derivatives);
+* ``same/sim``: ``grad/sim`` against a plain simulation timed in the gradient's own child process, just
+  before each repetition (the best of each): the same-process ratio, free of the variation between two
+  processes (on this shared machine a child's plain simulation of HeatRod1000 took 0.23 to 0.47 s);
 * ``us/call``: the adjoint pass's CPU time per adjoint call; ``us/eval``: the plain simulation's per
   derivative evaluation (4 per RK4 step), Python overhead included in both;
 * ``rel_diff``: max |∂ρ/∂w (FMI 3.0 adjoint) − ∂ρ/∂w (FMI 2.0)| / max |∂ρ/∂w (FMI 2.0)|: the two exact
@@ -232,8 +235,12 @@ def child(job: dict) -> dict:
             best = min(best, (cpu, wall))
         return {"simulate_s": best[0], "simulate_wall_s": best[1], "peak_mb": peak_rss_mb()}
     linearize, mode, stride = ALL_MODES[job["mode"]]
-    best = None
+    best, plain = None, np.inf
     for _ in range(repeat):
+        # a plain simulation in this process too, right before: the same-process baseline of grad/sim
+        plain_trace, plain_cpu, _ = timed(problem.simulate, cand)
+        plain = min(plain, plain_cpu)
+        del plain_trace
         trace, lin_cpu, lin_wall = timed(problem.simulate, cand, linearize=linearize, stride=stride)
         rob = robustness(problem.requirement.formula, trace)
         grad, adj_cpu, adj_wall = timed(gradient, trace, rob, mode=mode)
@@ -253,6 +260,7 @@ def child(job: dict) -> dict:
                 np.save(job["save"], grad.dw)
         del trace, rob, grad, stages  # the next repetition must not see this one's arrays in its peak
     best["peak_mb"] = peak_rss_mb()
+    best["same_process_simulate_s"] = plain
     return best
 
 
@@ -401,6 +409,9 @@ def measure_adjoint(model: str, n: int, budget: int, force: bool, repeat: int, t
             else:
                 extra = res["linearized_simulation_s"] - sim["simulate_s"] + res["adjoint_s"]
                 row.update(res, gradient_s=extra, gradient_sims=extra / sim["simulate_s"])
+                plain = res["same_process_simulate_s"]
+                row["same_process_gradient_sims"] = \
+                    (res["linearized_simulation_s"] - plain + res["adjoint_s"]) / plain
                 if res.get("adjoint_calls"):
                     row["us_per_adjoint_call"] = 1e6 * res["adjoint_s"] / res["adjoint_calls"]
                     row["us_per_stage_evaluation"] = 1e6 * sim["simulate_s"] / res["stage_evaluations"]
@@ -415,7 +426,8 @@ def measure_adjoint(model: str, n: int, budget: int, force: bool, repeat: int, t
 
 
 ADJOINT_HEADER = (f"{'model':<11} {'fmi':<3} {'mode':<8} {'storage':<9} {'simulate_s':>10} {'gradient_s':>10} "
-                  f"{'grad/sim':>8} {'peak_mb':>7} {'est_mb':>7} {'stored':>7} {'calls/pt':>8} {'adj_calls':>9} "
+                  f"{'grad/sim':>8} {'same/sim':>8} {'peak_mb':>7} {'est_mb':>7} {'stored':>7} {'calls/pt':>8} "
+                  f"{'adj_calls':>9} "
                   f"{'us/call':>7} {'us/eval':>7} {'rel_diff':>8} {'t*':>6}")
 
 
@@ -427,6 +439,7 @@ def format_adjoint_row(r: dict) -> str:
 
     text = (f"{r['model']:<11} {r['fmi']:<3} {r['mode']:<8} {r.get('gradient_storage') or '-':<9} "
             f"{num('simulate_s', '10.3f')} {num('gradient_s', '10.2f')} {num('gradient_sims', '8.2f')} "
+            f"{num('same_process_gradient_sims', '8.2f')} "
             f"{num('peak_mb', '7.0f')} {num('estimate_mb', '7.0f')} {num('stored_mb', '7.0f')} "
             f"{r['jacobian_calls_per_point']:>8} {num('adjoint_calls', '9d')} {num('us_per_adjoint_call', '7.1f')} "
             f"{num('us_per_stage_evaluation', '7.1f')} {num('relative_difference', '8.1e')} "

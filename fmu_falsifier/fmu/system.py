@@ -456,10 +456,10 @@ class FmuSystem(VariableNames):
                 raise FmuError("gradient storage 'adjoint' keeps the RK4 stage points of the discrete gradient; "
                                "this run takes Jacobians at grid points (the continuous adjoint): expected "
                                "auto, dense or sparse", fmu=self.name)
-            grid_requested = "auto" if requested == ADJOINT else requested   # (the terminal rows, if any)
-            grid = "sparse" if requested in ("sparse", "recompute") else jacobian_storage.choose_storage(
-                grid_requested, int(req.jac_at.sum()), n - 1, nx, nx + ny, nx + nu, pattern, budget_mb,
-                can_recompute=False)
+            # the adjoint storage takes no grid Jacobian in the run (it asks for the rows at t* later)
+            grid = "dense" if req.storage == ADJOINT else "sparse" if requested in ("sparse", "recompute") else \
+                jacobian_storage.choose_storage(requested, int(req.jac_at.sum()), n - 1, nx, nx + ny, nx + nu,
+                                                pattern, budget_mb, can_recompute=False)
             req.grid_storage = grid
             choice = choice or grid
         if "sparse" in (req.storage, req.grid_storage) and req.pattern is None:

@@ -70,6 +70,7 @@ typedef struct fmus_tape {
     int failed; /* out of memory while recording */
     /* the lists of the last fmi3GetAdjointDerivative call, once checked (fmu_adjoint.c) */
     unsigned int *unk, *known;
+    int *unk_slot, *known_leaf; /* per unknown: dx[slot] or y[slot - nx] (-1: none); per known: its leaf */
     size_t n_unk, n_known;
     int cap_unk, cap_known, lists_ok, need_dx, need_y;
 } fmus_tape;

@@ -41,6 +41,8 @@ void fmu_tape_free(fmus_tape *t)
     free(t->adj);
     free(t->unk);
     free(t->known);
+    free(t->unk_slot);
+    free(t->known_leaf);
     free(t);
 }
 
@@ -57,7 +59,6 @@ static int grow(void **buf, int *cap, int used, int more, size_t elem)
     return 0;
 }
 
-static int leaf(void) { return fmus_tape_put(-1, 0.0, -1, 0.0); }
 
 int fmus_tape_ids_of(int cols, const dual *in)
 {
@@ -102,8 +103,8 @@ int fmus_tape_row(int ids_off, int n, const double *w, const dual *in, int cols,
 /* one taped evaluation at the instance's point: the leaves (states, inputs), then the model */
 static void record(const fmu_data *s, dual *x, dual *u, dual *dx, dual *y, int need_dx, int need_y)
 {
-    for (int i = 0; i < MODEL_NX; i++) x[i] = d_node(s->x[i], leaf());
-    for (int i = 0; i < MODEL_NU; i++) u[i] = d_node(s->u[i], leaf());
+    for (int i = 0; i < MODEL_NX; i++) x[i] = d_node(s->x[i], i);            /* the leaves: nodes 0 .. */
+    for (int i = 0; i < MODEL_NU; i++) u[i] = d_node(s->u[i], MODEL_NX + i); /* .. nx + nu - 1, no entry */
     dual t = d_const(s->time);
     if (need_dx) {
         for (int i = 0; i < MODEL_NX; i++) dx[i] = d_const(NAN);
@@ -153,15 +154,26 @@ static int check_lists(instance *in, fmus_tape *t, const char *fn, const fmi2Val
             return fmu_error(in, "%s: unknown %s is neither a state derivative nor an output", fn,
                              meta_vr_name[unknowns[k]]), -1;
     }
-    /* remember them (a failed allocation only means checking again next time) */
-    int cu = t->cap_unk, ck = t->cap_known;
+    /* remember them, and where each seed goes and each sensitivity comes from (a failed allocation
+       only means checking again next time) */
+    int cu = t->cap_unk, ck = t->cap_known, cu2 = t->cap_unk, ck2 = t->cap_known;
     if (grow((void **)&t->unk, &cu, 0, nUnknown ? (int)nUnknown : 1, sizeof *unknowns) ||
-        grow((void **)&t->known, &ck, 0, nKnown ? (int)nKnown : 1, sizeof *knowns))
+        grow((void **)&t->known, &ck, 0, nKnown ? (int)nKnown : 1, sizeof *knowns) ||
+        grow((void **)&t->unk_slot, &cu2, 0, nUnknown ? (int)nUnknown : 1, sizeof(int)) ||
+        grow((void **)&t->known_leaf, &ck2, 0, nKnown ? (int)nKnown : 1, sizeof(int)))
         return 0;
-    t->cap_unk = cu;
-    t->cap_known = ck;
+    t->cap_unk = cu < cu2 ? cu : cu2;
+    t->cap_known = ck < ck2 ? ck : ck2;
     if (nUnknown) memcpy(t->unk, unknowns, nUnknown * sizeof *unknowns);
     if (nKnown) memcpy(t->known, knowns, nKnown * sizeof *knowns);
+    for (size_t k = 0; k < nUnknown; k++) {  /* dx[slot], or y[slot - nx]; -1: no seed */
+        int kind = meta_vr_kind[unknowns[k]], i = meta_vr_index[unknowns[k]];
+        t->unk_slot[k] = kind == VK_DER ? i : kind == VK_OUTPUT ? MODEL_NX + i
+                         : DD_FAULT == 3 ? -1 /* "state_outputs": that row is 0 */ : MODEL_NX + meta_x_output[i];
+    }
+    for (size_t k = 0; k < nKnown; k++)
+        t->known_leaf[k] = meta_vr_kind[knowns[k]] == VK_STATE ? meta_vr_index[knowns[k]]
+                                                                : MODEL_NX + meta_vr_index[knowns[k]];
     t->n_unk = nUnknown;
     t->n_known = nKnown;
     t->need_dx = need_dx;
@@ -191,7 +203,8 @@ fmi2Status fmu_adjoint(instance *in, fmus_tape *tape, const char *fn, const fmi2
     pthread_mutex_lock(&record_lock);
     fmus_tape_active = tape;
     for (int attempt = 0; attempt < 2; attempt++) {
-        tape->n_node = tape->n_row = tape->n_id = tape->n_w = 0;
+        tape->n_node = MODEL_NX + MODEL_NU;   /* the leaves' ids are taken, their entries never read */
+        tape->n_row = tape->n_id = tape->n_w = 0;
         tape->failed = 0;
         record(s, x, u, dx, y, need_dx, need_y);
         if (tape->n_node <= tape->cap_node || tape->failed) break;
@@ -223,10 +236,10 @@ fmi2Status fmu_adjoint(instance *in, fmus_tape *tape, const char *fn, const fmi2
         return fmu_error(in, "%s: out of memory", fn);
     double *adj = tape->adj;
     memset(adj, 0, (size_t)n * sizeof(double));
+    const int *slot = tape->unk_slot;
     for (size_t k = 0; k < nUnknown; k++) {
-        int kind = meta_vr_kind[unknowns[k]], i = meta_vr_index[unknowns[k]];
-        const dual *d = kind == VK_DER ? &dx[i] : kind == VK_OUTPUT ? &y[i] : &y[meta_x_output[i]];
-        if (kind == VK_STATE && DD_FAULT == 3) continue; /* "state_outputs": that row is 0 */
+        if (slot[k] < 0) continue;
+        const dual *d = slot[k] < MODEL_NX ? &dx[slot[k]] : &y[slot[k] - MODEL_NX];
         if (d->id >= 0) adj[d->id] += seed[k] * d->s;
     }
     const int n_leaf = MODEL_NX + MODEL_NU;
@@ -246,10 +259,8 @@ fmi2Status fmu_adjoint(instance *in, fmus_tape *tape, const char *fn, const fmi2
             for (int k = 0; k < r->n; k++) adj[ids[k]] += w[k] * a;
         }
     }
-    for (size_t k = 0; k < nKnown; k++) {
-        int kind = meta_vr_kind[knowns[k]], i = meta_vr_index[knowns[k]];
-        sensitivity[k] = kind == VK_STATE ? adj[i] : adj[MODEL_NX + i];
-    }
+    const int *leaf = tape->known_leaf;
+    for (size_t k = 0; k < nKnown; k++) sensitivity[k] = adj[leaf[k]];
     if (DD_FAULT == 2) {
         /* "directional_fault": "wrong" (build.py QUIRK_KEYS): the transpose of the same wrong
            Jacobian as fmi2GetDirectionalDerivative's (first input's column negated, last

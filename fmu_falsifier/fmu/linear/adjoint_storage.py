@@ -92,7 +92,11 @@ class AdjointStages:
         self._time = ctypes.c_double(np.nan)
         self._set_time = inst.prebound("set_time", self._time)
         self._set_x = inst.prebound("set_states", buf.x, nx) if nx else None
-        self._sens_x, self._sens_u = self.sens_np[:nx], self.sens_np[nx:]
+        # step_vjp's four calls, each writing its stage's sensitivities into its own row of _rows
+        self._rows = np.zeros((4, max(self.nk, 1)))
+        self._calls4 = [inst.prebound("adjoint", self.der, nx, self.known, self.nk, self.seed,
+                                      (ctypes.c_double * max(self.nk, 1)).from_buffer(self._rows[i]))
+                        for i in range(4)]
         self._u_cols = np.flatnonzero(buf.ct_input)
         self._u_set: bytes | None = None   # the inputs the instance holds (bytes of u), None: unknown
         self.calls = 0
@@ -145,8 +149,8 @@ class AdjointStages:
         return {k: [replace(p, J=np.stack([self.dense(P, rows=rows) for P in p.J])) if hasattr(p, "K") else p
                     for p in steps] for k, steps in pieces.items()}
 
-    def _stage(self, point: np.ndarray) -> None:
-        """One adjoint call at ``point`` with the seed already in place: the inputs are set only
+    def _stage(self, point: np.ndarray, call) -> None:
+        """One adjoint ``call`` at ``point`` with the seed already in place: the inputs are set only
         when they differ from those the instance holds (an RK4 step's four stages share them),
         the time only when it changed (stages 2 and 3 share it)."""
         nx = self.nx
@@ -165,46 +169,39 @@ class AdjointStages:
                 status = self._set_x()
                 if status > 1:
                     inst.check("set_states", status)
-        status = self.call()
+        status = call()
         self.calls += 1
         if status > 1:
             self.inst.check("adjoint", status)
 
     def step_vjp(self, points: np.ndarray, h: float, lam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """One RK4 step of the backward pass at its four stage ``points``: ``(∂x_{k+1}/∂x_k)ᵀλ`` and
-        ``(∂x_{k+1}/∂u)ᵀλ``, the arithmetic of ``gradients.discrete.rk4_step_vjp`` written into the
-        call's seed buffer in place (the same terms, the four stages' sum taken from the last stage
-        on: equal to round-off; a few vector operations per stage instead of a dozen, so that the
-        pass costs little more than its adjoint calls)."""
+        ``(∂x_{k+1}/∂u)ᵀλ``, the arithmetic of ``gradients.discrete.rk4_step_vjp`` (the same sums in the
+        same order) with each stage's seed written into the call's buffer in place and each stage's
+        result in its own row, summed once: a few vector operations per stage, so that the pass costs
+        little more than its adjoint calls."""
         if self.system.run_id != self.run or self.system.instance is not self.inst:
             self._at(points[3])   # re-initializes first (see _at)
-        seed, sx, su = self.seed_np, self._sens_x, self._sens_u
+        seed, rows, calls, nx = self.seed_np, self._rows, self._calls4, self.nx
         lam6 = (h / 6.0) * lam
         lam3 = (h / 3.0) * lam
         seed[:] = lam6
-        self._stage(points[3])
-        gx, gu = sx.copy(), su.copy()
-        np.multiply(sx, h, out=seed)
+        self._stage(points[3], calls[3])
+        np.multiply(rows[3, :nx], h, out=seed)
         seed += lam3
-        self._stage(points[2])
-        gx += sx
-        gu += su
-        np.multiply(sx, 0.5 * h, out=seed)
+        self._stage(points[2], calls[2])
+        np.multiply(rows[2, :nx], 0.5 * h, out=seed)
         seed += lam3
-        self._stage(points[1])
-        gx += sx
-        gu += su
-        np.multiply(sx, 0.5 * h, out=seed)
+        self._stage(points[1], calls[1])
+        np.multiply(rows[1, :nx], 0.5 * h, out=seed)
         seed += lam6
-        self._stage(points[0])
-        gx += sx
-        gu += su
-        gx += lam
+        self._stage(points[0], calls[0])
+        g = rows[:, :self.nk].sum(axis=0)    # a1 + a2 + a3 + a4, row by row
         if len(self._u_cols) == self.nu:
-            return gx, gu
+            return lam + g[:nx], g[nx:]
         out = np.zeros(self.nu)
-        out[self._u_cols] = gu
-        return gx, out
+        out[self._u_cols] = g[nx:]
+        return lam + g[:nx], out
 
     def vjp(self, point: np.ndarray, c: np.ndarray) -> np.ndarray:
         """``[A, B]ᵀ c`` (length ``nx + nu``; zero for inputs not set in continuous-time mode) at ``point``."""

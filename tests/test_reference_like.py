@@ -8,7 +8,12 @@ docs/results.md §18 for the run against them):
 * ``gradcheck`` failed a true zero gradient met by zero differences (cosine 0/0), and moved searched
   parameters that the adjoint makes no claim about (the run's own check does not move them);
 * ``--isolate`` on an FMU with adjoint derivatives stopped the gradient (the trace's stage points
-  need the worker's live instance).
+  need the worker's live instance);
+* an output that is a state had the FMU's (zero) partials (VanDerPol): ``VanDerPolRef``.
+
+Found on the way (by the helper that put the adjoint storage across events): a ``recompute`` gradient
+restored its checkpoints without telling the instance's other traces, so an adjoint trace's next
+gradient ran with the other run's parameters.
 """
 
 from __future__ import annotations
@@ -250,3 +255,24 @@ def test_an_output_that_is_a_state_is_its_unit_row_whatever_the_fmu_says(version
         assert run.returncode == 1, run.stderr
         margins[label] = json.loads(run.stdout)["verdicts"][0]["margin"]["estimate"]
     assert margins["ref"] == pytest.approx(margins["good"], rel=1e-9)
+
+
+# ---- an adjoint trace after another trace's recomputed segments ------------------------------------
+
+def test_an_adjoint_trace_notices_a_replay_of_another_run_on_its_instance():
+    """A ``recompute`` gradient restores its run's checkpoints into the instance: a trace with adjoint
+    stage points on the same instance must re-initialize before its next backward pass (here the
+    damping mu differs between the two runs, and the stage points do not hold it)."""
+    times = np.linspace(0.0, 4.0, 201)
+    req = parse("always[0,4] (x1 <= 3)")
+    with FmuSystem(fmi3("VanDerPol")) as s:
+        a = s.simulate({}, times, start={"x0": 0.5, "mu": 0.6}, record_stages=True)
+        assert a.info["gradient_storage"] == "adjoint"
+        ga = gradient(a, robustness(req, a), mode="discrete", initial_states=["x0", "x1"]).dx0
+        b = s.simulate({}, times, start={"x0": 0.5, "mu": 1.4}, record_stages=True, gradient_storage="recompute",
+                       gradient_memory_mb=0.05, jacobians_at=np.arange(len(times)))
+        assert b.info["gradient_storage"] == "recompute" and b.stages.segment < len(times) - 1
+        gradient(a, robustness(req, a), mode="discrete", initial_states=["x0", "x1"])   # a re-initializes
+        gradient(b, robustness(req, b), mode="discrete", initial_states=["x0", "x1"])   # b's replays
+        again = gradient(a, robustness(req, a), mode="discrete", initial_states=["x0", "x1"]).dx0
+        np.testing.assert_allclose(again, ga, rtol=1e-12)

@@ -73,6 +73,7 @@ class SegmentReplay:
             state, next_event = self.checkpoints[base]
             sys.instance.lifecycle("set_fmu_state", state)
             sys.mark_used()
+            sys.run_id += 1   # the instance holds this run's state: other traces' stage points must notice
         else:
             base = a
             _, next_event = sys.initialize(float(req.times[0]), float(req.times[-1]), self.start, req.w[:, 0], None)

@@ -149,7 +149,11 @@ class Evaluation:
 
 
 #: The confirmation note of a re-simulation that repeats the search's trace exactly.
-EXACT = "exact: nothing to integrate (the trace does not change with the solver or the step)"
+EXACT = "exact: nothing to integrate (no continuous states: every solver and step give the same trace)"
+#: a re-simulation that repeats the trace bit for bit (on co-simulation, the FMU's own steps: our solver
+#: and a finer communication step do not reach them)
+EXACT_REPEATED = "exact: the re-simulation repeats the trace bit for bit"
+EXACT_CS = EXACT_REPEATED + " (the FMU steps on its own: neither the solver nor the step reaches it)"
 
 
 @dataclass(frozen=True, eq=False)
@@ -348,7 +352,8 @@ class Problem:
                 # continuous states, or a co-simulation FMU stepping on its own): it confirms
                 doc["robustness"] = other.value
                 doc["holds"] = other.value < 0
-                doc["note"] = EXACT
+                doc["note"] = EXACT if not self.system.state_names and self.system.interface == "me" else \
+                    EXACT_CS if self.system.interface == "cs" else EXACT_REPEATED
             else:
                 doc["robustness"] = other.value
                 doc["holds"] = other.value < 0

@@ -173,7 +173,8 @@ def test_a_stateless_fmu_violation_is_confirmed_as_exact(fmu_path, tmp_path, nam
     out = tmp_path / "out"
     proc = cli("check", spec, "--out", out)
     assert proc.returncode == 1, (proc.stdout, proc.stderr)
-    assert "exact: nothing to integrate" in proc.stdout
+    assert ("exact: nothing to integrate (no continuous states" if name == "Add" else
+            "exact: the re-simulation repeats the trace bit for bit (the FMU steps on its own") in proc.stdout
     (csv,) = out.rglob("*.csv")
     data = np.genfromtxt(csv, delimiter=",", names=True)
     assert np.any(data["u1"] + data["u2"] >= 1.5)   # the counterexample violates y = u1 + u2 < 1.5
@@ -197,7 +198,8 @@ def test_a_cs_fmu_whose_trace_ignores_the_communication_step_is_confirmed(fmu_pa
     path.write_text(spec)
     proc = cli("check", path)
     assert proc.returncode == 1, (proc.stdout, proc.stderr)
-    assert "exact: nothing to integrate" in proc.stdout and "interface=co-simulation" in proc.stdout
+    assert "exact: the re-simulation repeats the trace bit for bit (the FMU steps on its own" in proc.stdout
+    assert "interface=co-simulation" in proc.stdout
 
 
 def test_needs_execution_tool_runs_with_one_note(fmu_path, tmp_path):

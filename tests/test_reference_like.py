@@ -50,6 +50,14 @@ def fmi3(name: str) -> Path:
     return BUILD / "fmi3" / f"{name}.fmu"
 
 
+def rk4_spec(tmp_path: Path, name: str, fmu: Path, horizon: float, grid: float, body: str) -> Path:
+    """A spec ``name`` on ``fmu`` simulated by RK4, with ``body`` (inputs, requirements) after its head."""
+    spec = tmp_path / f"{name}.toml"
+    spec.write_text(f'name = "{name}"\nfmu = "{fmu}"\nhorizon = {horizon}\ngrid = {grid}\n\n'
+                    f'[simulation]\nsolver = "rk4"\n{body}', encoding="utf-8")
+    return spec
+
+
 # ---- a model without states ---------------------------------------------------------------------
 
 def test_addstrict_refuses_empty_state_calls_as_the_reference_fmus_do():
@@ -88,15 +96,7 @@ def test_a_model_without_states_simulates_on_every_solver(version, solver):
 
 
 def test_check_falsifies_a_model_without_states_by_rk4(tmp_path):
-    spec = tmp_path / "strict.toml"
-    spec.write_text(f'''name = "strict"
-fmu = "{fmi3('AddStrict')}"
-horizon = 1.0
-grid = 0.1
-
-[simulation]
-solver = "rk4"
-
+    spec = rk4_spec(tmp_path, "strict", fmi3("AddStrict"), 1.0, 0.1, '''
 [inputs.u1]
 range = [0.0, 1.0]
 
@@ -105,7 +105,7 @@ range = [0.0, 1.0]
 
 [requirements.sum]
 formula = "always[0,1] (y <= 1.8)"
-''', encoding="utf-8")
+''')
     proc = cli("check", spec)
     assert proc.returncode == 1, (proc.stdout, proc.stderr)
     assert "FALSIFIED\tstrict/sum" in proc.stdout and "Traceback" not in proc.stderr
@@ -152,22 +152,14 @@ def test_binary_inputs_and_outputs_are_not_signals(tmp_path):
 
 def test_gradcheck_passes_a_true_zero_gradient(tmp_path):
     """The quantizer's output is piecewise constant: the gradient is 0 and so are the differences."""
-    spec = tmp_path / "quantizer.toml"
-    spec.write_text(f'''name = "quantizer"
-fmu = "{BUILD / 'Quantizer.fmu'}"
-horizon = 2.0
-grid = 0.02
-
-[simulation]
-solver = "rk4"
-
+    spec = rk4_spec(tmp_path, "quantizer", BUILD / "Quantizer.fmu", 2.0, 0.02, '''
 [inputs.u]
 range = [0.0, 1.0]
 nominal = 0.37
 
 [requirements.level]
 formula = "always[0,2] (yq <= 10)"
-''', encoding="utf-8")
+''')
     proc = cli("gradcheck", spec, "--mode", "discrete")
     assert proc.returncode == 0, (proc.stdout, proc.stderr)
     assert "gradient OK: cosine 1.0000000" in proc.stdout and "largest relative error 0" in proc.stdout

@@ -81,7 +81,23 @@ def adjoint_backward(st: Any, lam: np.ndarray, dw: np.ndarray, lo: int, hi: int,
     (``AdjointStages.event_pieces``), and the jumps are the probed ones, as with stored Jacobians."""
     if getattr(st, "event_pieces", None) and jumps_enabled():
         st = replace(st, event_pieces=st.adjoint.event_pieces(st.event_pieces))
-    step_vjp = st.adjoint.step_vjp
+    return _steps_back(st, lam, dw, lo, hi, offset, st.adjoint.step_vjp)
+
+
+def _sweep(st: Any, lam: np.ndarray, dw: np.ndarray, lo: int, hi: int, offset: int,
+           stage_vjp: Any) -> np.ndarray:
+    """Steps ``hi-1..lo`` backward; ``stage_vjp(stored)`` gives ``(i, c) -> [A_i, B_i]ᵀ c`` for one
+    substep's stored stage Jacobians."""
+    nx = lam.shape[0]
+    return _steps_back(st, lam, dw, lo, hi, offset,
+                       lambda stored, h, lam: rk4_step_vjp(stage_vjp(stored), h, lam, nx))
+
+
+def _steps_back(st: Any, lam: np.ndarray, dw: np.ndarray, lo: int, hi: int, offset: int,
+                step_vjp: Any) -> np.ndarray:
+    """Steps ``hi-1..lo`` backward, ``step_vjp(stored, h, λ) -> (λ, ∂/∂u)`` for one substep's stored
+    stages, into ``dw[:, offset + k]``. Intervals with located events take their own chain and the
+    jumps (:mod:`.events`)."""
     for k in range(hi - 1, lo - 1, -1):
         lam, done = _event_interval(st, lam, dw, k, offset)
         if done:
@@ -89,23 +105,6 @@ def adjoint_backward(st: Any, lam: np.ndarray, dw: np.ndarray, lo: int, hi: int,
         h = float(st.h[k])
         for s in range(st.substeps - 1, -1, -1):
             lam, gu = step_vjp(st.jac[k, s], h, lam)
-            dw[:, offset + k] += gu
-    return lam
-
-
-def _sweep(st: Any, lam: np.ndarray, dw: np.ndarray, lo: int, hi: int, offset: int,
-           stage_vjp: Any) -> np.ndarray:
-    """Steps ``hi-1..lo`` backward; ``stage_vjp(stored)`` gives ``(i, c) -> [A_i, B_i]ᵀ c`` for one
-    substep's stored stage Jacobians. Intervals with located events take their own chain and the
-    jumps (:mod:`.events`)."""
-    nx = lam.shape[0]
-    for k in range(hi - 1, lo - 1, -1):
-        lam, done = _event_interval(st, lam, dw, k, offset)
-        if done:
-            continue
-        h = float(st.h[k])
-        for s in range(st.substeps - 1, -1, -1):
-            lam, gu = rk4_step_vjp(stage_vjp(st.jac[k, s]), h, lam, nx)
             dw[:, offset + k] += gu
     return lam
 

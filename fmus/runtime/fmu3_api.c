@@ -198,6 +198,16 @@ static int n_values_ok(instance *in, const char *fn, size_t nvr, size_t nValues)
     return 0;
 }
 
+/* the checks every fmi3Get<T>/fmi3Set<T> makes first: the state (modes), the counts, no NULL array;
+   1 (after logging) when the call must return fmi3Error */
+static int typed_call_bad(instance *in, const char *fn, int modes, size_t nvr, size_t nValues, const void *vr,
+                          const void *values)
+{
+    if (fmu_guard(in, fn, modes) || !n_values_ok(in, fn, nvr, nValues)) return 1;
+    if (nvr > 0 && (!vr || !values)) return fmu_error(in, "%s: NULL argument", fn), 1;
+    return 0;
+}
+
 /* FMI 3 only variables: time and the event indicators (Float64, read-only) */
 static int is_extra(fmi3ValueReference vr)
 {
@@ -217,9 +227,7 @@ fmi3Status fmi3GetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t 
 {
     instance *in = IN(c);
     const char *fn = "fmi3GetFloat64";
-    if (fmu_guard(in, fn, M_ANY & ~M_INSTANTIATED)) return fmi3Error;
-    if (!n_values_ok(in, fn, nvr, nValues)) return fmi3Error;
-    if (nvr > 0 && (!vr || !values)) return (fmi3Status)fmu_error(in, "%s: NULL argument", fn);
+    if (typed_call_bad(in, fn, M_ANY & ~M_INSTANTIATED, nvr, nValues, vr, values)) return fmi3Error;
     int extra = 0;
     for (size_t k = 0; k < nvr; k++) {
         extra |= is_extra(vr[k]);
@@ -347,9 +355,7 @@ static fmi2Status typed_set_int(instance *in, const char *fn, fmi3ValueReference
     fmi3Status fmi3Get##T(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, CT values[], size_t nv)     \
     {                                                                                                             \
         instance *in = IN(c);                                                                                     \
-        if (fmu_guard(in, "fmi3Get" #T, M_ANY)) return fmi3Error;                                                 \
-        if (!n_values_ok(in, "fmi3Get" #T, nvr, nv)) return fmi3Error;                                            \
-        if (nvr > 0 && (!vr || !values)) return (fmi3Status)fmu_error(in, "fmi3Get" #T ": NULL argument");         \
+        if (typed_call_bad(in, "fmi3Get" #T, M_ANY, nvr, nv, vr, values)) return fmi3Error;                           \
         double d = 0;                                                                                             \
         TYPED_LOOP(st = typed_get(in, "fmi3Get" #T, vr[k], CODE, &d); values[k] = (CT)llround(d))               \
     }                                                                                                             \
@@ -357,9 +363,7 @@ static fmi2Status typed_set_int(instance *in, const char *fn, fmi3ValueReference
                           size_t nv)                                                                              \
     {                                                                                                             \
         instance *in = IN(c);                                                                                     \
-        if (fmu_guard(in, "fmi3Set" #T, M_ANY)) return fmi3Error;                                                 \
-        if (!n_values_ok(in, "fmi3Set" #T, nvr, nv)) return fmi3Error;                                            \
-        if (nvr > 0 && (!vr || !values)) return (fmi3Status)fmu_error(in, "fmi3Set" #T ": NULL argument");         \
+        if (typed_call_bad(in, "fmi3Set" #T, M_ANY, nvr, nv, vr, values)) return fmi3Error;                           \
         TYPED_LOOP(st = typed_set_int(in, "fmi3Set" #T, vr[k], CODE, (long long)values[k],                       \
                                       (unsigned long long)values[k], UNSIGNED))                                   \
     }
@@ -374,9 +378,7 @@ fmi3Status fmi3GetFloat32(fmi3Instance c, const fmi3ValueReference vr[], size_t 
                           size_t nv)
 {
     instance *in = IN(c);
-    if (fmu_guard(in, "fmi3GetFloat32", M_ANY & ~M_INSTANTIATED)) return fmi3Error;
-    if (!n_values_ok(in, "fmi3GetFloat32", nvr, nv)) return fmi3Error;
-    if (nvr > 0 && (!vr || !values)) return (fmi3Status)fmu_error(in, "fmi3GetFloat32: NULL argument");
+    if (typed_call_bad(in, "fmi3GetFloat32", M_ANY & ~M_INSTANTIATED, nvr, nv, vr, values)) return fmi3Error;
     double d = 0;
     TYPED_LOOP(st = typed_get(in, "fmi3GetFloat32", vr[k], T3_FLOAT32, &d); values[k] = (fmi3Float32)d)
 }
@@ -385,9 +387,7 @@ fmi3Status fmi3SetFloat32(fmi3Instance c, const fmi3ValueReference vr[], size_t 
                           size_t nv)
 {
     instance *in = IN(c);
-    if (fmu_guard(in, "fmi3SetFloat32", M_ANY)) return fmi3Error;
-    if (!n_values_ok(in, "fmi3SetFloat32", nvr, nv)) return fmi3Error;
-    if (nvr > 0 && (!vr || !values)) return (fmi3Status)fmu_error(in, "fmi3SetFloat32: NULL argument");
+    if (typed_call_bad(in, "fmi3SetFloat32", M_ANY, nvr, nv, vr, values)) return fmi3Error;
     double d = 0;
     TYPED_LOOP(d = values[k];
                st = typed_ok(in, "fmi3SetFloat32", vr[k], T3_FLOAT32) ? fmi2SetReal(in, &vr[k], 1, &d) : fmi2Error)
@@ -407,9 +407,7 @@ fmi3Status fmi3GetInt64(fmi3Instance c, const fmi3ValueReference vr[], size_t nv
                         size_t nValues)
 {
     instance *in = IN(c);
-    if (fmu_guard(in, "fmi3GetInt64", M_ANY)) return fmi3Error;
-    if (!n_values_ok(in, "fmi3GetInt64", nvr, nValues)) return fmi3Error;
-    if (nvr > 0 && (!vr || !values)) return (fmi3Status)fmu_error(in, "fmi3GetInt64: NULL argument");
+    if (typed_call_bad(in, "fmi3GetInt64", M_ANY, nvr, nValues, vr, values)) return fmi3Error;
     double d = 0;
     TYPED_LOOP(if (is_int64(vr[k])) {
                    st = typed_get(in, "fmi3GetInt64", vr[k], T3_INT64, &d);
@@ -421,9 +419,7 @@ fmi3Status fmi3SetInt64(fmi3Instance c, const fmi3ValueReference vr[], size_t nv
                         size_t nValues)
 {
     instance *in = IN(c);
-    if (fmu_guard(in, "fmi3SetInt64", M_ANY)) return fmi3Error;
-    if (!n_values_ok(in, "fmi3SetInt64", nvr, nValues)) return fmi3Error;
-    if (nvr > 0 && (!vr || !values)) return (fmi3Status)fmu_error(in, "fmi3SetInt64: NULL argument");
+    if (typed_call_bad(in, "fmi3SetInt64", M_ANY, nvr, nValues, vr, values)) return fmi3Error;
     TYPED_LOOP(st = is_int64(vr[k]) ? typed_set_int(in, "fmi3SetInt64", vr[k], T3_INT64, values[k], 0, 0)
                                     : (fmi2Status)enum_set(in, &vr[k], 1, &values[k]))
 }
@@ -471,9 +467,7 @@ fmi3Status fmi3GetBoolean(fmi3Instance c, const fmi3ValueReference vr[], size_t 
                           size_t nValues)
 {
     instance *in = IN(c);
-    if (fmu_guard(in, "fmi3GetBoolean", M_ANY)) return fmi3Error;
-    if (!n_values_ok(in, "fmi3GetBoolean", nvr, nValues)) return fmi3Error;
-    if (nvr > 0 && (!vr || !values)) return (fmi3Status)fmu_error(in, "fmi3GetBoolean: NULL argument");
+    if (typed_call_bad(in, "fmi3GetBoolean", M_ANY, nvr, nValues, vr, values)) return fmi3Error;
     fmi2Status worst = fmi2OK;
     for (size_t k0 = 0; k0 < nvr; k0 += CHUNK) {
         size_t n = nvr - k0 < CHUNK ? nvr - k0 : CHUNK;
@@ -490,9 +484,7 @@ fmi3Status fmi3SetBoolean(fmi3Instance c, const fmi3ValueReference vr[], size_t 
                           size_t nValues)
 {
     instance *in = IN(c);
-    if (fmu_guard(in, "fmi3SetBoolean", M_ANY)) return fmi3Error;
-    if (!n_values_ok(in, "fmi3SetBoolean", nvr, nValues)) return fmi3Error;
-    if (nvr > 0 && (!vr || !values)) return (fmi3Status)fmu_error(in, "fmi3SetBoolean: NULL argument");
+    if (typed_call_bad(in, "fmi3SetBoolean", M_ANY, nvr, nValues, vr, values)) return fmi3Error;
     fmi2Status worst = fmi2OK;
     for (size_t k0 = 0; k0 < nvr; k0 += CHUNK) {
         size_t n = nvr - k0 < CHUNK ? nvr - k0 : CHUNK;

@@ -54,6 +54,10 @@ class ParameterizationError(FalsifierError, ValueError):
     """A parameterization that cannot be built (bad kind, too few control points, ...)."""
 
 
+#: At most this many constant corners (:meth:`Parameterization.constant_corners`) are tried.
+CONSTANT_CORNERS_LIMIT = 64
+
+
 @dataclass(frozen=True)
 class ControlPoints:
     """How one input signal is parameterized: interpolation ``kind``, ``count``, times fixed or searched.
@@ -286,6 +290,33 @@ class Parameterization:
                 pos += c
         inward = spread * (hi - lo) * rng.random(self.dimension) if spread else 0.0
         return np.where(at_bound, np.where(upper, hi - inward, lo + inward), theta)
+
+    def constant_corners(self, rng: np.random.Generator, limit: int = CONSTANT_CORNERS_LIMIT) -> list[np.ndarray]:
+        """The ``θ`` of the constant corners, in random order: every start value and every input held
+        at one bound of its range for the whole horizon (all its control points at that bound; times
+        nominal), each combination once. With more than ``limit`` combinations, ``limit`` distinct ones
+        drawn at random. The corners of a box are where a monotone loop is most extreme (full throttle,
+        a vehicle parked), and a constant signal is a member of every input class."""
+        blocks = [1] * len(self.initial.ranges) + list(self.counts)
+        k = len(blocks)
+        total = 2 ** k
+        if total <= limit:
+            codes = rng.permutation(total)
+        else:
+            seen: set[int] = set()
+            while len(seen) < limit:
+                seen.add(int(rng.integers(total)))
+            codes = np.array(sorted(seen))
+            rng.shuffle(codes)
+        base, lo, hi = self.nominal(), self.lower, self.upper
+        out = []
+        for code in codes:
+            theta, pos = base.copy(), 0
+            for j, size in enumerate(blocks):
+                theta[pos:pos + size] = (hi if (int(code) >> j) & 1 else lo)[pos:pos + size]
+                pos += size
+            out.append(theta)
+        return out
 
     @property
     def value_mask(self) -> np.ndarray:

@@ -71,6 +71,10 @@ class SimulationOptions:
     # how the Jacobians of a gradient are kept, within this budget (fmu.linear.jacobian_storage; None: its default)
     gradient_memory_mb: float | None = None
     gradient_storage: str = "auto"
+    #: ``"me"`` or ``"cs"``: simulate through that interface of the FMU; ``None``: the problem's. A search
+    #: in co-simulation (fast, the FMU's own steps) is confirmed by integrating the model exchange twin
+    #: of the same FMU with our solvers: an independent simulation, not a repetition of the FMU's steps
+    interface: str | None = None
 
 
 def _storage_options(opts: SimulationOptions, storage: str | None = None) -> dict:
@@ -107,6 +111,7 @@ def setting_document(options: SimulationOptions, interface: str, grid: float) ->
     ``None`` and ``step`` is the communication step; dopri5's ``step`` is its piece (the longest step it
     takes), cvode's is ``None``."""
     h = grid / pieces(options, grid)
+    interface = options.interface or interface
     if interface == "cs":
         return {"solver": "co-simulation", "rtol": None, "atol": None, "step": h}
     if options.solver == "rk4":
@@ -237,8 +242,24 @@ class Problem:
         if self.interface == "cs":  # the FMU integrates itself: only the communication step can change
             grid = float(self.times[1] - self.times[0])
             finer = grid / (pieces(self.options, grid) * CS_REFINEMENT)
-            settings = tuple(s if s.step is not None else replace(s, step=finer) for s in settings)
+            settings = tuple(s if s.step is not None or (s.interface or "cs") != "cs" else replace(s, step=finer)
+                             for s in settings)
         return settings
+
+    def system_for(self, options: SimulationOptions) -> System:
+        """The system that simulates under ``options``: the problem's, or (``options.interface`` names the
+        other one) the same FMU opened through that interface, once per problem."""
+        iface = options.interface
+        if iface is None or iface == self.interface:
+            return self.system
+        twins = self.__dict__.setdefault("twins", {})
+        if iface not in twins:
+            path = getattr(self.system, "path", None)
+            if path is None:
+                raise FalsifierError(f"the system {self.system.name!r} cannot be opened again through the "
+                                     f"{'model-exchange' if iface == 'me' else 'co-simulation'} interface")
+            twins[iface] = type(self.system)(path, interface=iface)
+        return twins[iface]
 
     def setting_document(self, options: SimulationOptions) -> dict[str, Any]:
         """``{solver, rtol, atol, step}`` of a setting as it applies to this FMU."""
@@ -364,17 +385,18 @@ class Problem:
                                     initial_states=self.initial.names)
         n = len(times)
         m = pieces(opts, float(times[1] - times[0]))
-        if self.interface == "cs" and m > 1:  # a finer communication step: the grid refined m times
+        system = self.system_for(opts)
+        if system.interface == "cs" and m > 1:  # a finer communication step: the grid refined m times
             if linearize is not None:
                 raise FalsifierError("co-simulation FMUs cannot be linearized along a trajectory")
             fine = np.append((times[:-1, None] + np.diff(times)[:, None] * np.arange(m) / m).ravel(), times[-1])
             wf = np.repeat(w, m, axis=1)[:, : len(fine)]
             wf[:, -1] = w[:, -1]
-            tr = self.system.simulate(dict(zip(self.inputs.names, wf, strict=True)), fine,
-                                      start=self.start_values(candidate))
+            tr = system.simulate(dict(zip(self.inputs.names, wf, strict=True)), fine,
+                                 start=self.start_values(candidate))
             return _subsample(tr, m)
         grid = np.unique(np.append(np.arange(0, n, max(1, int(stride))), n - 1))
-        return self.system.simulate(
+        return system.simulate(
             dict(zip(self.inputs.names, w, strict=True)), times,
             start=self.start_values(candidate), solver=opts.solver, rtol=opts.rtol, atol=opts.atol,
             substeps=m if opts.solver in FIXED_PIECES else opts.substeps, record_stages=linearize == "stages",
@@ -446,8 +468,9 @@ class Problem:
                 # continuous states, or a co-simulation FMU stepping on its own): it confirms
                 doc["robustness"] = other.value
                 doc["holds"] = other.value < 0
-                doc["note"] = EXACT if not self.system.state_names and self.system.interface == "me" else \
-                    EXACT_CS if self.system.interface == "cs" else EXACT_REPEATED
+                system = self.system_for(options)
+                doc["note"] = EXACT if not system.state_names and system.interface == "me" else \
+                    EXACT_CS if system is self.system and system.interface == "cs" else EXACT_REPEATED
             else:
                 doc["robustness"] = other.value
                 doc["holds"] = other.value < 0

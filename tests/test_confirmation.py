@@ -163,3 +163,30 @@ def test_run_json_carries_the_confirmations(tmp_path, steam):
     line = subprocess.run(run, cwd=ROOT, capture_output=True, text=True, timeout=600).stdout
     assert "confirmations=robust (violated under all settings); violated under cvode rtol=0.001 atol=1e-06, " \
            "cvode rtol=1e-10 atol=1e-12, rk4 step=0.001" in line
+
+
+def test_a_co_simulation_search_is_confirmed_by_integrating_the_model_exchange_interface(tmp_path, steam):
+    """The fast search runs the FMU's own steps; the confirmation integrates the model-exchange interface of
+    the same FMU with CVode: an independent simulation (not the search's steps again), whose verdict counts."""
+    body = ('[simulation]\ninterface = "co-simulation"\n'
+            '[[confirmation]]\ninterface = "model-exchange"\nsolver = "cvode"\nrtol = 1e-10\natol = 1e-12\n')
+    problem = load_spec(_spec(tmp_path, steam, body)).problem()
+    assert problem.interface == "cs"
+    (setting,) = problem.confirmation_settings()
+    assert setting.interface == "me" and setting.step is None      # not refined as a co-simulation setting
+    ev = problem.evaluate(problem.nominal())
+    assert ev.value < 0                                             # p dips below 87.5 in [30, 35]
+    (entry,), runs = problem.confirm(ev)
+    assert runs == 1 and entry["solver"] == "cvode" and entry["rtol"] == 1e-10
+    assert entry["holds"] is True and entry["note"] is None         # a real, different re-simulation
+    assert entry["robustness"] != ev.value and entry["robustness"] == pytest.approx(ev.value, abs=1e-4)
+    assert problem.system_for(setting).interface == "me" and problem.system_for(setting) is not problem.system
+    assert problem.system_for(setting) is problem.system_for(setting)   # opened once
+
+
+def test_a_confirmation_through_an_interface_the_fmu_lacks_is_refused(tmp_path, shipped_fmus):
+    body = '[[confirmation]]\ninterface = "model-exchange"\nsolver = "cvode"\n'
+    with pytest.raises(SpecError) as err:
+        load_spec(_spec(tmp_path, shipped_fmus / "SteamCondenserCS.fmu", body))
+    assert ('[confirmation[0]] interface = "model-exchange": the FMU offers no model-exchange interface'
+            in str(err.value))

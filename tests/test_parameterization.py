@@ -229,3 +229,19 @@ def test_corner_options_are_checked() -> None:
         make_strategy("ur", corners=1.0, spread=2.0)
     with pytest.raises(StrategyError, match="need corners > 0"):
         make_strategy("ur", alternate=True)
+
+
+def test_constant_corners_are_every_bound_combination_once_or_a_random_subset() -> None:
+    initial = InitialSpace((InputRange("x", -2.0, 2.0, 0.0),))
+    par = Parameterization(SC, initial, shapes=(PAPER_STEAM_CONDENSER,))
+    corners = par.constant_corners(np.random.default_rng(0))
+    assert len(corners) == 4                                   # x0 and Fs, each at one of two bounds
+    keys = set()
+    for theta in corners:
+        x0, (levels,), _ = par.split(theta)
+        assert x0[0] in (-2.0, 2.0) and len(set(levels)) == 1 and levels[0] in (3.99, 4.01)
+        keys.add((x0[0], levels[0]))
+        assert par.contains(par.candidate(theta))             # a member of the class
+    assert len(keys) == 4
+    few = par.constant_corners(np.random.default_rng(1), limit=3)
+    assert len({tuple(t[:2]) for t in few}) == 3              # distinct, at most the limit

@@ -202,3 +202,30 @@ def test_sa_and_hit_and_run_stay_in_the_box() -> None:
             u = v
     draws = [truncated_normal(0.5, -0.2, 3.0, rng) for _ in range(2000)]
     assert min(draws) >= -0.2 and max(draws) <= 3.0 and 0.1 < np.mean(draws) < 0.5
+
+
+def _run_collecting(problem: Problem, method: str, sims: int, seed: int, **opts):
+    seen: list = []
+    result = falsify(problem, search=make_strategy(method, **opts), budget=Budget(max_simulations=sims),
+                     seed=seed, callback=seen.append)
+    return result, seen
+
+
+@pytest.mark.parametrize("method", ["ur", "sa", "cmaes", "sa+gd"])
+def test_constant_corners_come_first_then_the_sampler(linear, method):
+    """``constant_corners = true``: the 4 constant signals at the corners of the (u1, u2) box, each once,
+    in a seeded order, then the sampler's own samples."""
+    problem = linear_problem(linear, "always[0,2] (y1 <= 100)")   # holds: the whole budget is spent
+    opts = {"constant_corners": True, "parameterization": {"kind": "hold", "control_points": 4}}
+    result, seen = _run_collecting(problem, method, 8, 3, **opts)
+    assert len(seen) == 8 and not result.falsified
+    corners = seen[:4]
+    assert [e.candidate.origin for e in corners] == ["constant-corner"] * 4
+    levels = {tuple(tuple(np.unique(e.candidate.w[i]).tolist()) for i in range(2)) for e in corners}
+    assert levels == {((a,), (b,)) for a in (-1.0, 1.0) for b in (-1.0, 1.0)}   # every corner, constant
+    assert all(e.candidate.origin != "constant-corner" for e in seen[4:])
+    _, again = _run_collecting(problem, method, 8, 3, **opts)
+    assert [e.candidate.w.tolist() for e in again] == [e.candidate.w.tolist() for e in seen]
+    orders = {tuple(tuple(e.candidate.w[:, 0].tolist()) for e in _run_collecting(problem, method, 4, s, **opts)[1])
+              for s in range(4)}
+    assert len(orders) > 1                                           # the order is the seed's

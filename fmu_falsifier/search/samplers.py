@@ -36,6 +36,39 @@ def _finite(ev: Evaluation) -> bool:
     return not ev.failed and math.isfinite(ev.value)
 
 
+# -- constant corners first ---------------------------------------------------------------------------
+
+def _corners_first(cfg: Sampler, par: Parameterization, rng: np.random.Generator,
+                   state: SamplerState) -> SamplerState:
+    """``state``, preceded by the constant corners of the box when ``cfg.constant_corners`` is set."""
+    if not getattr(cfg, "constant_corners", False):
+        return state
+    return _CornersFirstState(par.constant_corners(rng), par, state)
+
+
+class _CornersFirstState(SamplerState):
+    """Ask the constant corners (:meth:`Parameterization.constant_corners`) first, then the sampler.
+
+    Every sampler takes ``constant_corners = true``: inputs held at the bounds of their ranges for the
+    whole horizon, each combination once (at most 64), before its own samples. Their evaluations are
+    the run's like any other (its best, its stall count in a hybrid); the sampler itself is not told
+    about them, since CMA-ES can be told only the points it asked."""
+
+    def __init__(self, corners: list[np.ndarray], par: Parameterization, state: SamplerState) -> None:
+        self.corners, self.par, self.state = list(corners), par, state
+        self.in_prelude = False
+
+    def ask(self) -> Candidate:
+        self.in_prelude = bool(self.corners)
+        if self.in_prelude:
+            return self.par.candidate(self.corners.pop(0), origin="constant-corner")
+        return self.state.ask()
+
+    def tell(self, candidate: Candidate, evaluation: Evaluation) -> None:
+        if not self.in_prelude:
+            self.state.tell(candidate, evaluation)
+
+
 # -- uniform random -----------------------------------------------------------------------------------
 
 @dataclass(frozen=True)
@@ -53,6 +86,7 @@ class UniformRandom(Sampler):
     corners: float = 0.0
     spread: float = 0.0
     alternate: bool = False
+    constant_corners: bool = False
     name = "ur"
 
     def __post_init__(self) -> None:
@@ -64,7 +98,8 @@ class UniformRandom(Sampler):
             raise ValueError("spread and alternate shape the corner samples: they need corners > 0")
 
     def start(self, ctx: SearchContext) -> SamplerState:
-        return _URState(_bound(self.parameterization, ctx), ctx.rng, self)
+        par = _bound(self.parameterization, ctx)
+        return _corners_first(self, par, ctx.rng, _URState(par, ctx.rng, self))
 
 
 class _URState(SamplerState):
@@ -107,6 +142,7 @@ class SimulatedAnnealing(Sampler):
     ac_ratio_max: float = 0.55
     adapt_every: int = 50
     restart_every: int | None = None
+    constant_corners: bool = False
     name = "sa"
 
     def __post_init__(self) -> None:
@@ -119,7 +155,8 @@ class SimulatedAnnealing(Sampler):
                              "and adapt_every >= 1")
 
     def start(self, ctx: SearchContext) -> SamplerState:
-        return _SAState(self, _bound(self.parameterization, ctx), ctx.rng)
+        par = _bound(self.parameterization, ctx)
+        return _corners_first(self, par, ctx.rng, _SAState(self, par, ctx.rng))
 
 
 class _SAState(SamplerState):
@@ -224,6 +261,7 @@ class CmaEs(Sampler):
     popsize: int | None = None
     restart_popsize_factor: float = 2.0
     options: dict[str, Any] = field(default_factory=dict)
+    constant_corners: bool = False
     name = "cmaes"
 
     def __post_init__(self) -> None:
@@ -232,7 +270,8 @@ class CmaEs(Sampler):
         import cma  # noqa: F401  (imported now, so that the import does not eat into a run's time budget)
 
     def start(self, ctx: SearchContext) -> SamplerState:
-        return _CmaState(self, _bound(self.parameterization, ctx), ctx.rng)
+        par = _bound(self.parameterization, ctx)
+        return _corners_first(self, par, ctx.rng, _CmaState(self, par, ctx.rng))
 
 
 class _CmaState(SamplerState):

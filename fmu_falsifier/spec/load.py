@@ -41,7 +41,7 @@ TOP_KEYS = ("name", "description", "fmu", "horizon", "grid", "seed", "simulation
 SIM_KEYS = ("solver", "rtol", "atol", "substeps", "gradient_memory_mb", "gradient_storage", "interface")
 #: ``[simulation] interface``: the spec's word -> FmuSystem's (default: model exchange where offered)
 INTERFACES = {"model-exchange": "me", "co-simulation": "cs"}
-CONFIRM_KEYS = ("solver", "rtol", "atol", "substeps", "step")
+CONFIRM_KEYS = ("solver", "rtol", "atol", "substeps", "step", "interface")
 INPUT_KEYS = ("range", "nominal", "parameterization", "control_points", "varying_times", "min_step",
               "class", "description")
 #: ``[inputs.NAME] class``: ``declared`` (the default: the parameterization is the input class, every
@@ -110,7 +110,7 @@ def _validate(path: Path, text: str, data: dict[str, Any], system: Any, opener: 
     horizon, grid = _horizon_and_grid(c, data)
     seed = _seed(c, data)
     simulation = _sim_options(c, data, "simulation", SimulationOptions())
-    confirmations = _confirmations(c, data, grid)
+    confirmations = _confirmations(c, data, grid, system)
     robust = _robust(c, data)
     confirm_below = _confirm_below(c, data)
     inputs = _inputs(c, data, system, grid, horizon)
@@ -399,9 +399,12 @@ def _sim_options(c: Checker, data: dict[str, Any], table: str,
 
 
 # -- [confirmation] -----------------------------------------------------------------------------------
-def _confirmations(c: Checker, data: dict[str, Any], grid: float | None) -> tuple[SimulationOptions, ...] | None:
+def _confirmations(c: Checker, data: dict[str, Any], grid: float | None,
+                   system: Any = None) -> tuple[SimulationOptions, ...] | None:
     """``[confirmation]`` (one setting) or ``[[confirmation]]`` (an ensemble, the first is primary);
-    ``None`` when absent (the FMU's default, see ``Problem.confirmation_settings``)."""
+    ``None`` when absent (the FMU's default, see ``Problem.confirmation_settings``). A setting's
+    ``interface`` (``"model-exchange"``, ``"co-simulation"``) simulates it through that interface of the
+    FMU, which must offer it."""
     if "confirmation" not in data:
         return None
     value = data["confirmation"]
@@ -419,7 +422,16 @@ def _confirmations(c: Checker, data: dict[str, Any], grid: float | None) -> tupl
             c.add(name, "step", f"must not exceed the grid ({toml_text(grid)} s): inputs are held per grid step",
                   step)
             step = None
-        settings.append(replace(opts, step=None if step is None else float(step)))
+        iface = None
+        if "interface" in t:
+            word = c.string(name, t, "interface", None, choices=tuple(INTERFACES))
+            iface = INTERFACES.get(word or "")
+            caps = getattr(system, "capabilities", None)
+            offered = None if caps is None else caps.model_exchange if iface == "me" else caps.co_simulation
+            if iface is not None and offered is False:
+                c.add(name, "interface", f"the FMU offers no {word} interface", word)
+                iface = None
+        settings.append(replace(opts, step=None if step is None else float(step), interface=iface))
     return tuple(settings)
 
 

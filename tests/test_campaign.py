@@ -139,6 +139,24 @@ def test_resume_skips_what_is_recorded(reference, specs, tmp_path) -> None:
     assert len(read_results(tmp_path / "results.jsonl")) == 12
 
 
+def test_resume_re_runs_the_rows_of_a_spec_that_changed(fmu_path, tmp_path) -> None:
+    """A resumed campaign keys its rows by (spec, method, run); the spec's fingerprint in each row makes an
+    edited spec's rows run again instead of reporting the old spec's results under the new text."""
+    folder = tmp_path / "specs"
+    folder.mkdir()
+    spec = write_spec(folder, "edited", fmu_path("FaultyError"), "always[1.5,2] (y < 0.4)")
+    jobs = make_jobs([spec], ["ur"], runs=2, budget=Budget(max_simulations=20), base_seed=11)
+    first = run_campaign(jobs, tmp_path / "out", workers=1)
+    assert all(r["spec_sha"] and r["falsified"] for r in first.rows)
+    same = run_campaign(jobs, tmp_path / "out", workers=1, resume=True)
+    assert same.skipped == 2                                     # unchanged: nothing re-runs
+    write_spec(folder, "edited", fmu_path("FaultyError"), "always (y < 5)")   # now it holds
+    again = run_campaign(jobs, tmp_path / "out", workers=1, resume=True)
+    assert again.skipped == 0
+    assert [r["falsified"] for r in again.rows] == [False, False]   # the table is the new spec's
+    assert len({r["spec_sha"] for r in read_results(tmp_path / "out" / "results.jsonl")}) == 2
+
+
 def test_a_crashing_and_a_hanging_fmu_are_error_rows(specs, tmp_path) -> None:
     budget = Budget(max_simulations=30)
     jobs = [Job(specs["segfault"], "ur", 0, 1, budget), Job(specs["hang"], "ur", 0, 1, budget, timeout=3.0),

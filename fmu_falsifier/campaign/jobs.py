@@ -9,6 +9,7 @@ base seed and ``i`` (the same for every method: common random numbers).
 
 from __future__ import annotations
 
+import hashlib
 import os
 import socket
 import threading
@@ -16,6 +17,7 @@ import time
 import traceback
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -181,8 +183,18 @@ def run_job(job: Job) -> Row:
     return result_row(job, result, setup.problem)
 
 
+def spec_fingerprint(spec: str) -> str | None:
+    """The first 16 hex digits of the SHA-256 of the spec file's text (``spec`` may end in ``#REQUIREMENT``),
+    ``None`` when it is not a readable file: a resumed campaign re-runs a row whose spec changed since."""
+    try:
+        return hashlib.sha256(Path(spec.partition("#")[0]).read_bytes()).hexdigest()[:16]
+    except OSError:
+        return None
+
+
 def _base_row(job: Job) -> Row:
-    return {"spec": job.spec, "method": job.method_label, "run": job.run, "seed": job.seed,
+    return {"spec": job.spec, "spec_sha": spec_fingerprint(job.spec), "method": job.method_label,
+            "run": job.run, "seed": job.seed,
             "strategy": job.method, "options": plain(dict(job.options), nonfinite="null", unknown=repr),
             "budget": {"max_simulations": job.budget.max_simulations, "max_seconds": job.budget.max_seconds,
                        "max_linearizations": job.budget.max_linearizations},

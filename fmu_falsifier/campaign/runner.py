@@ -19,7 +19,7 @@ from typing import Any
 
 from ..jsonio import write_json
 from .dask_runner import run_dask
-from .jobs import CampaignError, Job, Row
+from .jobs import CampaignError, Job, Row, spec_fingerprint
 from .local import run_local
 from .store import CAMPAIGN_JSON, RESULTS, CampaignResult, finish, open_results, read_results, row_key
 
@@ -81,7 +81,14 @@ def _to_do(jobs: Sequence[Job], out: Path, resume: bool, retry_errors: bool, ove
         results.unlink()
     recorded = {row_key(r): r for r in read_results(results)} if resume else {}
     return [j for j in jobs if j.key not in recorded
-            or (retry_errors and recorded[j.key].get("status") != "ok")]
+            or (retry_errors and recorded[j.key].get("status") != "ok")
+            or _stale(recorded[j.key], j)]
+
+
+def _stale(row: Row, job: Job) -> bool:
+    """A recorded row of a spec whose text has changed since (rows written before fingerprints count as current)."""
+    old = row.get("spec_sha")
+    return old is not None and old != spec_fingerprint(job.spec)
 
 
 def run_campaign(jobs: Sequence[Job], out_dir: str | Path, *, workers: int | None = None,

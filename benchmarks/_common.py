@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import re
 import sys
 from pathlib import Path
 
@@ -56,8 +57,11 @@ def write_block(path: Path, marker: str, text: str, command: str, seconds: float
     wall = f" ({seconds / 60:.0f} min wall)" if seconds else ""
     block = f"{start}\n\n`{command}`{wall}:\n\n{text}\n\n{end}"
     doc = path.read_text() if path.exists() else ""
-    if start in doc and end in doc:
-        doc = doc[: doc.index(start)] + block + doc[doc.index(end) + len(end):]
+    # a marker counts only on a line of its own: a page that quotes a marker (the option that writes
+    # the block, in its own table) must keep the quote
+    found = re.search(rf"^{re.escape(start)}$.*?^{re.escape(end)}$", doc, flags=re.M | re.S)
+    if found:
+        doc = doc[: found.start()] + block + doc[found.end():]
     else:
         doc = doc.rstrip() + "\n\n" + block + "\n"
     path.write_text(doc)

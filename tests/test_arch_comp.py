@@ -224,3 +224,21 @@ def test_ainncs_rows_that_share_a_requirement_name_are_named_by_their_benchmark(
         (tmp_path / f"{stem}.toml").write_text(f'name = "{stem}"\n[requirements.{req}]\nformula = "always x < 1"\n')
     names = sorted(r.name for r in arch_suite.ainncs_rows(tmp_path))
     assert names == ["cart.safe/2023", "gap/2024", "pend.safe/2023", "safe/2024"]
+
+
+def test_the_doc_block_is_found_only_between_marker_lines(tmp_path) -> None:
+    """docs/arch-comp.md quotes its own markers in the option table: the table goes between the marker
+    lines, and the quote stays (it once swallowed the option table)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
+    try:
+        from _common import write_block
+    finally:
+        sys.path.pop(0)
+    page = tmp_path / "page.md"
+    quoted = "| `--doc FILE` | between `<!-- t:start -->` and `<!-- t:end -->` lines |\n"
+    page.write_text(f"{quoted}\n<!-- t:start -->\nold table\n<!-- t:end -->\nafter\n")
+    write_block(page, "t", "new table", "cmd", 0)
+    text = page.read_text()
+    assert text.startswith(quoted) and "new table" in text and "old table" not in text and text.endswith("after\n")
+    write_block(tmp_path / "fresh.md", "t", "first", "cmd", 0)            # no block yet: appended
+    assert "<!-- t:start -->" in (tmp_path / "fresh.md").read_text()

@@ -32,6 +32,8 @@ import arch_suite  # noqa: E402
 import arch_tables  # noqa: E402
 from arch_suite import ROOT, SuiteError  # noqa: E402
 
+from fmu_falsifier.search.registry import available  # noqa: E402
+
 PROG = "arch_comp.py"
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
@@ -78,6 +80,9 @@ def build_parser(prog: str = PROG, suite: str = "arch") -> Parser:
     p.add_argument("--time-limit", type=positive_float, metavar="SECONDS",
                    help="wall-clock seconds a run's search may take besides the budget (default: none); "
                         "a run stopped by it counts as not falsified, with its best robustness")
+    p.add_argument("--method", choices=available(), metavar="METHOD",
+                   help="search every row by METHOD instead of its spec's method (e.g. the default sa+gd); "
+                        "give it its own --out")
     p.add_argument("--workers", type=positive_int, metavar="N", help="local worker processes (default: one per core)")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="run on a Dask cluster: tcp://HOST:PORT or a scheduler file (docs/cluster.md)")
@@ -198,6 +203,10 @@ def run(args: argparse.Namespace) -> int:
         sys.stderr.write(f"{args.prog}: no rows: {where} has no spec of the {args.suite} suite\n")
         return 0
     arch_suite.prepare(rows, build=not (args.no_build or args.list))
+    if args.method:   # every row by one method (with its spec's options for it: the input class)
+        for r in rows:
+            if not r.missing:
+                r.method = args.method
     if args.list:
         sys.stdout.write(list_rows(rows))
         return 0

@@ -21,6 +21,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPT = ROOT / "benchmarks" / "arch_comp.py"
+VALIDATE = ROOT / "benchmarks" / "arch_validate.py"
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 import arch_suite  # noqa: E402
@@ -142,6 +143,16 @@ def test_the_protocol_on_one_row_writes_the_table_json_counterexamples_and_valid
         assert replay.returncode == 0, replay.stderr
         back = json.loads(replay.stdout)
         assert back["falsified"] and back["robustness"] == pytest.approx(r["confirmed_robustness"], abs=1e-9)
+    # the validator CSV read back as another tool's would be: every claimed counterexample confirmed
+    checked = script(str(out / "validation.csv"), "--out", str(tmp_path / "validated"),
+                     "--json", str(tmp_path / "validated.json"), path=VALIDATE)
+    assert checked.returncode == 0, checked.stdout + checked.stderr
+    entries = json.loads((tmp_path / "validated.json").read_text())
+    assert [e["verdict"] for e in entries] == ["confirmed" if r["falsified"] else "no input"
+                                               for r in sorted(runs, key=lambda r: r["seed"])]
+    for e in entries:
+        if e["claimed"]:
+            assert e["robustness"] == pytest.approx(e["claimed_robustness"], abs=1e-9) and e["in_class"]
 
 
 def test_an_interrupted_campaign_resumes_where_it_stopped(shipped_fmus, tmp_path):
@@ -242,3 +253,36 @@ def test_the_doc_block_is_found_only_between_marker_lines(tmp_path) -> None:
     assert text.startswith(quoted) and "new table" in text and "old table" not in text and text.endswith("after\n")
     write_block(tmp_path / "fresh.md", "t", "first", "cmd", 0)            # no block yet: appended
     assert "<!-- t:start -->" in (tmp_path / "fresh.md").read_text()
+
+
+FOREIGN = """"system","property","instance","falsified","robustness","input"
+"NN","NNx","2","yes","-0.0105","[0 2.05; 1 2.05; 1 1.95; 2 1.95; 2 2.05; 3 2.05]"
+"NN","NNx","2","yes","-0.01","[0 2.0; 3 2.0]"
+"NN","NNx","2","yes","-0.05","[0 2.05; 1 2.05; 1 1.95; 2 1.95; 2 2.08; 3 2.08]"
+"NN","NNx","1","no","",""
+"AT","AT9","1","no","",""
+"""
+
+
+def test_other_tools_counterexamples_are_replayed_on_our_fmus(shipped_fmus, tmp_path):
+    """A validator CSV as another tool hands it in: a square wave that violates NNx (confirmed), a constant
+    reference claimed as a counterexample (it satisfies NNx: NOT CONFIRMED), an input outside the range,
+    a line without input, a row we do not have; then a malformed matrix, refused naming line and column."""
+    foreign = tmp_path / "tool.csv"
+    foreign.write_text(FOREIGN)
+    done = script(str(foreign), "--out", str(tmp_path / "o"), "--json", str(tmp_path / "e.json"), path=VALIDATE)
+    assert done.returncode == 1, done.stdout + done.stderr           # a claim is not confirmed
+    entries = json.loads((tmp_path / "e.json").read_text())
+    assert [e["verdict"] for e in entries] == ["confirmed", "NOT CONFIRMED", "outside the box", "no input",
+                                               "no such row"]
+    assert entries[0]["robustness"] < 0 and entries[0]["in_class"]
+    assert entries[1]["robustness"] >= 0.0397                        # a constant Ref satisfies NNx
+    assert entries[2]["outside"] == ["Ref"] and not entries[2]["in_class"]
+    replayed = subprocess.run([sys.executable, "-m", "fmu_falsifier.cli", "replay", "specs/arch/nnx_i2.toml",
+                               entries[0]["csv"], "--json"], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert json.loads(replayed.stdout)["robustness"] == pytest.approx(entries[0]["robustness"], abs=1e-12)
+    assert "1 of 3 claimed counterexamples confirmed" in done.stdout
+    foreign.write_text(FOREIGN.replace("[0 2.0; 3 2.0]", "[0 2.0; 3 x]"))
+    bad = script(str(foreign), "--out", str(tmp_path / "o"), path=VALIDATE)
+    assert bad.returncode == 2 and "Traceback" not in bad.stderr
+    assert f"{foreign}: line 3, column input: matrix row 2 ('3 x') is not a row of numbers" in bad.stderr

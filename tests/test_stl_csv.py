@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -67,3 +71,38 @@ def test_robustness_from_csv_errors(tmp_path):
     closing = r"column 16: expected '\)' \(to close the '\(' at line 1, column 8\)"
     with pytest.raises(StlSyntaxError, match=closing):
         robustness_from_csv("always (Pos < 1", p)
+
+
+VARIABLE_STEP = "time,y\n0,0\n0.3,0.3\n1.0,1.0\n1.0,5.0\n2.0,3.0\n"   # a solver's log: uneven, an event at 1.0
+
+
+def test_a_variable_step_log_is_read_onto_a_uniform_grid(tmp_path):
+    """Simulink and fmpy logs are uneven and repeat the time of an event; read onto a grid they are
+    linear between rows and take the value after the step at the event (fmpy's input-table rule)."""
+    p = tmp_path / "log.csv"
+    p.write_text(VARIABLE_STEP)
+    t, sig = read_trace_csv(p, grid=0.05)
+    assert len(t) == 41 and t[-1] == pytest.approx(2.0)
+    assert sig["y"][20] == 5.0 and sig["y"][19] == pytest.approx(0.95) and sig["y"][30] == pytest.approx(4.0)
+    rob = robustness_from_csv("always (y <= 4.5)", p, grid=0.05)
+    assert rob.value == pytest.approx(-0.5) and rob.critical_time == pytest.approx(1.0)
+    assert robustness_from_csv("always[0,0.95] (y <= 1)", p, grid=0.05).value == pytest.approx(0.05)
+    with pytest.raises(SignalError, match=r"row 5, column 1 \('time'\): times must increase .*--grid STEP"):
+        robustness_from_csv("always (y <= 4.5)", p)
+    p.write_text("time,y\n0,0\n0.3,0.3\n2.0,3.0\n")                 # uneven, no event
+    with pytest.raises(SignalError, match="not uniform.*--grid STEP"):
+        robustness_from_csv("always (y <= 4.5)", p)
+    with pytest.raises(SignalError, match="at most"):
+        read_trace_csv(p, grid=1e-9)
+
+
+def test_the_robustness_command_reads_a_log_with_grid(tmp_path):
+    p = tmp_path / "log.csv"
+    p.write_text(VARIABLE_STEP)
+    out = subprocess.run([sys.executable, "-m", "fmu_falsifier.cli", "robustness", "always (y <= 4.5)",
+                          "--trace", str(p), "--grid", "0.05", "--json"], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout)["robustness"] == pytest.approx(-0.5)
+    bad = subprocess.run([sys.executable, "-m", "fmu_falsifier.cli", "robustness", "always (y <= 4.5)",
+                          "--trace", str(p), "--grid", "-1"], capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "Traceback" not in bad.stderr and "--grid" in bad.stderr

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from ..argtypes import positive_float
 from ..jsonio import json_float
 from .output import EXIT_OK, UsageError, print_json, stdout
 
@@ -27,7 +28,7 @@ def cmd_robustness(args: argparse.Namespace) -> int:
 
     if not Path(args.trace).is_file():
         raise UsageError(f"--trace {args.trace}: no such file")
-    rob = stl.robustness_from_csv(args.formula, args.trace)
+    rob = stl.robustness_from_csv(args.formula, args.trace, grid=args.grid)
     if args.json:
         print_json(robustness_document(rob))
     else:
@@ -40,6 +41,9 @@ def register(sub: Any, common: argparse.ArgumentParser) -> None:
     p.add_argument("formula", metavar="FORMULA", help="an STL formula (docs/stl.md), quoted")
     p.add_argument("--trace", required=True, metavar="CSV",
                    help="the trace: a time column, then one column per signal")
+    p.add_argument("--grid", type=positive_float, metavar="STEP",
+                   help="read the trace onto a uniform grid of STEP seconds (linear between rows, a repeated "
+                        "time as a step): for variable-step logs such as Simulink's")
     p.add_argument("--json", action="store_true",
                    help="print a JSON document (robustness, critical time, predicate and point) on standard output")
     p.set_defaults(func=cmd_robustness)

@@ -111,8 +111,34 @@ def find_row(rows: Sequence[SuiteRow], line: dict[str, str]) -> SuiteRow | None:
     return None
 
 
-def replay_line(row: SuiteRow, matrix: np.ndarray, csv_path: Path, where: str) -> dict[str, Any]:
-    """Simulate one line's input on our FMU under the spec's confirmation ensemble."""
+def fmpy_robustness(spec: Any, requirement: str, csv_path: Path) -> float:
+    """The requirement's robustness on plain ``fmpy.simulate_fmu`` of the input CSV (model exchange under
+    CVode at rtol 1e-10 where the FMU offers it, else its co-simulation), its log read onto the spec's
+    grid (linear between rows, the value after an event row)."""
+    import fmpy
+
+    from fmu_falsifier.stl import robustness
+    from fmu_falsifier.trace import read_csv, sample_table
+
+    problem = spec.problem(requirement)
+    table = read_csv(csv_path, steps=True)
+    rows = np.array(list(zip(table.times, *table.values, strict=True)),
+                    dtype=[("time", float)] + [(n, float) for n in table.names])
+    outputs = list(problem.system.structure.outputs)
+    me = problem.system.capabilities.model_exchange
+    result = fmpy.simulate_fmu(str(spec.fmu_path), stop_time=float(problem.times[-1]), output_interval=spec.grid,
+                               input=rows, output=outputs, relative_tolerance=1e-10,
+                               fmi_type="ModelExchange" if me else "CoSimulation")
+    grid = problem.times
+    values = sample_table(result["time"], np.array([result[n] for n in outputs]), grid)
+    signals = {n: values[i] for i, n in enumerate(outputs)}
+    signals.update(dict(zip(table.names, table.sample(grid), strict=True)))
+    return float(robustness(spec.requirement(requirement).requirement().formula, signals, times=grid).value)
+
+
+def replay_line(row: SuiteRow, matrix: np.ndarray, csv_path: Path, where: str,
+                with_fmpy: bool = False) -> dict[str, Any]:
+    """Simulate one line's input on our FMU under the spec's confirmation ensemble (and plain fmpy)."""
     from fmu_falsifier.report import read_counterexample
     from fmu_falsifier.signals import Candidate
 
@@ -154,8 +180,10 @@ def replay_line(row: SuiteRow, matrix: np.ndarray, csv_path: Path, where: str) -
         values.append(math.nan if ev.failed else float(ev.value))
         if ev.failed:
             notes.append(f"the simulation under {problem.setting_document(s)['solver']} failed: {ev.error}")
-    return {"robustness": values[0], "settings": [{**problem.setting_document(s), "robustness": v}
-                                                   for s, v in zip(settings, values, strict=True)],
+    plain = fmpy_robustness(spec, row.requirement, csv_path) if with_fmpy else None
+    return {"robustness": values[0], "fmpy": plain,
+            "settings": [{**problem.setting_document(s), "robustness": v}
+                         for s, v in zip(settings, values, strict=True)],
             "in_class": bool(problem.in_class(candidate)), "outside": outside, "notes": notes,
             "csv": str(csv_path)}
 
@@ -171,7 +199,7 @@ def verdict_of(claimed: bool, result: dict[str, Any]) -> str:
     return "violated" if rob < 0 else "held"
 
 
-def validate(path: Path, rows: Sequence[SuiteRow], out: Path) -> list[dict[str, Any]]:
+def validate(path: Path, rows: Sequence[SuiteRow], out: Path, with_fmpy: bool = False) -> list[dict[str, Any]]:
     """One entry per line of ``path`` (see the module docstring)."""
     entries = []
     for n, line in read_lines(path):
@@ -196,7 +224,7 @@ def validate(path: Path, rows: Sequence[SuiteRow], out: Path) -> list[dict[str, 
             entry.update(row=row.name, verdict="no input", notes=[])
         else:
             matrix = parse_matrix(line["input"], f"{where}, column input")
-            result = replay_line(row, matrix, out / f"line{n}_{row.file_stem}.csv", where)
+            result = replay_line(row, matrix, out / f"line{n}_{row.file_stem}.csv", where, with_fmpy)
             entry.update(row=row.name, **result, verdict=verdict_of(claimed, result))
         entries.append(entry)
     return entries
@@ -212,17 +240,19 @@ def _number(text: str | None, where: str) -> float | None:
 
 
 def markdown(entries: Sequence[dict[str, Any]]) -> str:
-    head = ("| line | row | claimed | claimed robustness | our robustness (primary) | other settings | in class | "
-            "verdict | notes |\n|---:|---|---|---:|---:|---|---|---|---|")
+    head = ("| line | row | claimed | claimed robustness | our robustness (primary) | other settings | plain fmpy | "
+            "in class | verdict | notes |\n|---:|---|---|---:|---:|---|---:|---|---|---|")
     lines = [head]
     for e in entries:
         rob = e.get("robustness")
         others = ", ".join(f"{s['solver']}: {s['robustness']:+.6g}" for s in e.get("settings", [])[1:])
         claimed_rob = "" if e.get("claimed_robustness") is None else f"{e['claimed_robustness']:+.6g}"
         name = e.get("row") or f"{e['system']} {e['property']} i{e['instance']}"
+        plain = "" if e.get("fmpy") is None else f"{e['fmpy']:+.6g}"
         lines.append(f"| {e['line']} | {name} | "
                      f"{'yes' if e['claimed'] else 'no'} | {claimed_rob} | "
                      f"{'' if rob is None else f'{rob:+.6g}'} | {others} | "
+                     f"{plain} | "
                      f"{'' if 'in_class' not in e else ('yes' if e['in_class'] else 'no')} | {e['verdict']} | "
                      f"{'; '.join(e.get('notes') or [])} |")
     return "\n".join(lines) + "\n"
@@ -236,12 +266,14 @@ def main(argv: list[str] | None = None) -> int:
                    help="where each line's input goes as a replayable CSV (default: out/arch_validate/NAME)")
     p.add_argument("--json", type=Path, metavar="FILE", help="also write the entries as JSON to FILE")
     p.add_argument("--specs", type=Path, metavar="DIR", help="the spec folder (default: specs/arch)")
+    p.add_argument("--fmpy", action="store_true",
+                   help="also simulate each input with plain fmpy (CVode at rtol 1e-10) and give its robustness")
     args = p.parse_args(argv)
     rows = arch_suite.arch_rows(args.specs)
     arch_suite.prepare(rows)
     out = (args.out or ROOT / "out" / "arch_validate" / args.csv.stem).resolve()
     try:
-        entries = validate(args.csv, rows, out)
+        entries = validate(args.csv, rows, out, with_fmpy=args.fmpy)
     except ValidationError as exc:
         sys.stderr.write(f"{PROG}: {exc}\n")
         return 2

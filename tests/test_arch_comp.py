@@ -270,12 +270,14 @@ def test_other_tools_counterexamples_are_replayed_on_our_fmus(shipped_fmus, tmp_
     a line without input, a row we do not have; then a malformed matrix, refused naming line and column."""
     foreign = tmp_path / "tool.csv"
     foreign.write_text(FOREIGN)
-    done = script(str(foreign), "--out", str(tmp_path / "o"), "--json", str(tmp_path / "e.json"), path=VALIDATE)
+    done = script(str(foreign), "--out", str(tmp_path / "o"), "--json", str(tmp_path / "e.json"), "--fmpy",
+                  path=VALIDATE)
     assert done.returncode == 1, done.stdout + done.stderr           # a claim is not confirmed
     entries = json.loads((tmp_path / "e.json").read_text())
     assert [e["verdict"] for e in entries] == ["confirmed", "NOT CONFIRMED", "outside the box", "no input",
                                                "no such row"]
     assert entries[0]["robustness"] < 0 and entries[0]["in_class"]
+    assert entries[0]["fmpy"] == pytest.approx(entries[0]["robustness"], abs=1e-5)   # plain fmpy agrees
     assert entries[1]["robustness"] >= 0.0397                        # a constant Ref satisfies NNx
     assert entries[2]["outside"] == ["Ref"] and not entries[2]["in_class"]
     replayed = subprocess.run([sys.executable, "-m", "fmu_falsifier.cli", "replay", "specs/arch/nnx_i2.toml",

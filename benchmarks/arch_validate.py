@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import io
 import json
 import math
 import re
@@ -45,6 +46,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import arch_suite  # noqa: E402
 from arch_suite import ROOT, SuiteRow  # noqa: E402
+
+from fmu_falsifier.errors import FalsifierError  # noqa: E402
 
 PROG = "arch_validate.py"
 REQUIRED = ("system", "property", "falsified", "input")
@@ -92,14 +95,19 @@ def read_lines(path: Path) -> list[tuple[int, dict[str, str]]]:
         text = path.read_text(encoding="utf-8-sig")
     except OSError as exc:
         raise ValidationError(f"{path}: cannot read it ({exc.strerror or exc})") from None
-    reader = csv.DictReader(text.splitlines())
-    header = [h.strip() for h in (reader.fieldnames or [])]
+    csv.field_size_limit(min(sys.maxsize, 2**31 - 1))   # a free-form input (a value per grid step) is one long field
+    reader = csv.DictReader(io.StringIO(text, newline=""))   # a quoted matrix may span lines
+    try:
+        header = [h.strip() for h in (reader.fieldnames or [])]
+        lines = [(reader.line_num, {k.strip(): (v or "").strip() for k, v in r.items() if k is not None})
+                 for r in reader]
+    except csv.Error as exc:
+        raise ValidationError(f"{path}: line {reader.line_num}: not a CSV line ({exc})") from None
     missing = [c for c in REQUIRED if c not in header]
     if missing:
         raise ValidationError(f"{path}: line 1: missing column(s) {', '.join(missing)}; the validator's CSV has "
                               f"the columns {', '.join(REQUIRED)} (and optionally instance, robustness, stop time)")
-    reader.fieldnames = header
-    return [(reader.line_num, {k: (v or "").strip() for k, v in r.items() if k is not None}) for r in reader]
+    return lines
 
 
 def find_row(rows: Sequence[SuiteRow], line: dict[str, str]) -> SuiteRow | None:
@@ -224,7 +232,10 @@ def validate(path: Path, rows: Sequence[SuiteRow], out: Path, with_fmpy: bool = 
             entry.update(row=row.name, verdict="no input", notes=[])
         else:
             matrix = parse_matrix(line["input"], f"{where}, column input")
-            result = replay_line(row, matrix, out / f"line{n}_{row.file_stem}.csv", where, with_fmpy)
+            try:
+                result = replay_line(row, matrix, out / f"line{n}_{row.file_stem}.csv", where, with_fmpy)
+            except FalsifierError as exc:   # an input the harness cannot read onto the spec's grid
+                raise ValidationError(f"{where}: {str(exc).splitlines()[0]}") from None
             entry.update(row=row.name, **result, verdict=verdict_of(claimed, result))
         entries.append(entry)
     return entries

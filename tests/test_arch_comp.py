@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import signal
 import subprocess
@@ -288,3 +289,25 @@ def test_other_tools_counterexamples_are_replayed_on_our_fmus(shipped_fmus, tmp_
     bad = script(str(foreign), "--out", str(tmp_path / "o"), path=VALIDATE)
     assert bad.returncode == 2 and "Traceback" not in bad.stderr
     assert f"{foreign}: line 3, column input: matrix row 2 ('3 x') is not a row of numbers" in bad.stderr
+
+
+def test_the_validator_csv_reader_takes_long_and_multi_line_matrices(tmp_path):
+    """A free-form input is one value per grid step: a field far above csv's default limit of 131072
+    characters; a tool may also break a quoted matrix over lines."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        from arch_validate import ValidationError, parse_matrix, read_lines
+    finally:
+        sys.path.pop(0)
+    big = "[" + "; ".join(f"{k * 0.01!r} {4.0 + 1e-3 * math.sin(k):.17g}" for k in range(7001)) + "]"
+    assert len(big) > 131072
+    p = tmp_path / "r.csv"
+    p.write_text(f'"system","property","falsified","input"\n"SC","SCa","yes","{big}"\n'
+                 '"NN","NNx","yes","[0 2.05; 1 2.05\n1 1.95; 3 1.95]"\n')
+    (n1, first), (n2, second) = read_lines(p)
+    assert parse_matrix(first["input"], "x").shape == (7001, 2)
+    assert parse_matrix(second["input"], "x").tolist() == [[0, 2.05], [1, 2.05], [1, 1.95], [3, 1.95]]
+    assert (n1, n2) == (2, 4)
+    p.write_text('"system","property","input"\n"SC","SCa","[0 1]"\n')
+    with pytest.raises(ValidationError, match="line 1: missing column.*falsified"):
+        read_lines(p)

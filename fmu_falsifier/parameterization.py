@@ -299,21 +299,22 @@ class Parameterization:
         a vehicle parked), and a constant signal is a member of every input class."""
         blocks = [1] * len(self.initial.ranges) + list(self.counts)
         k = len(blocks)
-        total = 2 ** k
-        if total <= limit:
-            codes = rng.permutation(total)
-        else:
-            seen: set[int] = set()
-            while len(seen) < limit:
-                seen.add(int(rng.integers(total)))
-            codes = np.array(sorted(seen))
-            rng.shuffle(codes)
+        if k < 63 and 2 ** k <= limit:   # every combination, in a random order
+            codes = rng.permutation(2 ** k)
+            corners = [(int(c) >> np.arange(k)) & 1 == 1 for c in codes]
+        else:                            # distinct random ones (k may be far beyond an integer's bits)
+            corners, seen = [], set()
+            while len(corners) < limit:
+                bits = rng.random(k) < 0.5
+                if bits.tobytes() not in seen:
+                    seen.add(bits.tobytes())
+                    corners.append(bits)
         base, lo, hi = self.nominal(), self.lower, self.upper
         out = []
-        for code in codes:
+        for bits in corners:
             theta, pos = base.copy(), 0
             for j, size in enumerate(blocks):
-                theta[pos:pos + size] = (hi if (int(code) >> j) & 1 else lo)[pos:pos + size]
+                theta[pos:pos + size] = (hi if bits[j] else lo)[pos:pos + size]
                 pos += size
             out.append(theta)
         return out

@@ -254,11 +254,11 @@ class Problem:
             return self.system
         twins = self.__dict__.setdefault("twins", {})
         if iface not in twins:
-            path = getattr(self.system, "path", None)
-            if path is None:
+            reopen = getattr(self.system, "with_interface", None)
+            if reopen is None:
                 raise FalsifierError(f"the system {self.system.name!r} cannot be opened again through the "
                                      f"{'model-exchange' if iface == 'me' else 'co-simulation'} interface")
-            twins[iface] = type(self.system)(path, interface=iface)
+            twins[iface] = reopen(iface)
         return twins[iface]
 
     def setting_document(self, options: SimulationOptions) -> dict[str, Any]:

@@ -190,3 +190,24 @@ def test_a_confirmation_through_an_interface_the_fmu_lacks_is_refused(tmp_path, 
         load_spec(_spec(tmp_path, shipped_fmus / "SteamCondenserCS.fmu", body))
     assert ('[confirmation[0]] interface = "model-exchange": the FMU offers no model-exchange interface'
             in str(err.value))
+
+
+def test_an_isolated_co_simulation_search_confirms_through_an_isolated_model_exchange_twin(steam):
+    """``--isolate``: the twin runs in a worker of its own too, with the same limits."""
+    from fmu_falsifier.fmu.state.isolated import IsolatedSystem
+
+    system = IsolatedSystem(steam, timeout=60.0, interface="cs")
+    me = SimulationOptions(solver="cvode", rtol=1e-10, atol=1e-12, interface="me")
+    times = np.arange(3501) * 0.01
+    problem = Problem(system, Requirement.parse("always[30,35] (p >= 87.5)"),
+                      InputSpace((InputRange("Fs", 3.99, 4.01, 4.0),), times), confirm_options=(me,))
+    try:
+        twin = problem.system_for(me)
+        assert isinstance(twin, IsolatedSystem) and twin is not system and twin.timeout == 60.0
+        ev = problem.evaluate(problem.nominal())
+        (entry,), runs = problem.confirm(ev)
+        assert runs == 1 and entry["solver"] == "cvode" and entry["holds"] is True
+        assert entry["robustness"] == pytest.approx(ev.value, abs=1e-4)
+    finally:
+        system.close()
+        problem.system_for(me).close()

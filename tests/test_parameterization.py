@@ -245,3 +245,12 @@ def test_constant_corners_are_every_bound_combination_once_or_a_random_subset() 
     assert len(keys) == 4
     few = par.constant_corners(np.random.default_rng(1), limit=3)
     assert len({tuple(t[:2]) for t in few}) == 3              # distinct, at most the limit
+
+
+def test_constant_corners_of_many_start_values_are_distinct_random_ones() -> None:
+    """100 start values: 2**100 corners, beyond any integer draw; 64 distinct ones at random."""
+    initial = InitialSpace(tuple(InputRange(f"x{i}", -1.0, 1.0, 0.0) for i in range(100)))
+    par = Parameterization(SC, initial, shapes=(PAPER_STEAM_CONDENSER,))
+    corners = par.constant_corners(np.random.default_rng(2))
+    assert len(corners) == 64 and len({t[:101].tobytes() for t in corners}) == 64
+    assert all(set(np.abs(t[:100])) == {1.0} for t in corners)

@@ -182,6 +182,12 @@ class FmuSystem(VariableNames):
         #: counts initializations and adjoint snapshot restores: what a trace's stage points check their instance by
         self.run_id = 0
 
+    def with_interface(self, interface: str) -> FmuSystem:
+        """The same FMU opened through ``interface`` (``"me"`` or ``"cs"``), with this one's options: a
+        confirmation through the other interface (``SimulationOptions.interface``)."""
+        return FmuSystem(self.path, interface=interface, instance_name=self._instance_name,
+                         sparse_jacobians=self.coloring is not None)
+
     def close(self) -> None:
         if self._inst is not None:
             self._inst.free()

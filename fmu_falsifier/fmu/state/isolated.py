@@ -425,6 +425,11 @@ class IsolatedSystem(VariableNames):
             warnings.warn(text, category, stacklevel=4)
 
     # -- lifecycle -----------------------------------------------------------------------------------
+    def with_interface(self, interface: str) -> IsolatedSystem:
+        """The same FMU through ``interface`` in a worker of its own, with this one's limits and options."""
+        return IsolatedSystem(self.path, timeout=self.timeout, start_timeout=self.start_timeout,
+                              context=self.context, **{**self.options, "interface": interface})
+
     def close(self) -> None:
         """Stop the worker (it frees the instance and removes its extracted FMU); idempotent."""
         with self._lock:

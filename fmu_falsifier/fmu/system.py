@@ -6,8 +6,7 @@
 >>> lin.to_statespace(0)                                                # doctest: +SKIP
 
 Model exchange is the main path (the harness owns the integration, so it can linearize where
-it needs to); co-simulation works too. Capabilities are read from the model description.
-"""
+it needs to); co-simulation works too. Capabilities are read from the model description."""
 
 from __future__ import annotations
 
@@ -107,10 +106,8 @@ DIRECTIONAL = ("fmi2GetDirectionalDerivative", "fmi3GetDirectionalDerivative")
 
 
 class FmuSystem(VariableNames):
-    """An FMU as a closed-loop system: named inputs, outputs, states and start values.
-
-    Satisfies :class:`~fmu_falsifier.fmu.protocol.InProcessSystem` (``in_process`` is true).
-    """
+    """An FMU as a closed-loop system: named inputs, outputs, states and start values (an
+    :class:`~fmu_falsifier.fmu.protocol.InProcessSystem`: ``in_process`` is true)."""
 
     in_process = True
 
@@ -183,8 +180,7 @@ class FmuSystem(VariableNames):
         self.run_id = 0
 
     def with_interface(self, interface: str) -> FmuSystem:
-        """The same FMU opened through ``interface`` (``"me"`` or ``"cs"``), with this one's options: a
-        confirmation through the other interface (``SimulationOptions.interface``)."""
+        """The same FMU through ``interface`` (``"me"``, ``"cs"``), with this one's options."""
         return FmuSystem(self.path, interface=interface, instance_name=self._instance_name,
                          sparse_jacobians=self.coloring is not None)
 
@@ -248,8 +244,7 @@ class FmuSystem(VariableNames):
 
         Fixed and tunable parameters alike are set here, before ``fmi2EnterInitializationMode``
         (FMI 2.0 allows both then; the harness never changes a tunable parameter mid-run). A
-        String variable takes a text value; any other type a number (Boolean: 0/1 or true/false).
-        """
+        String variable takes a text value; any other type a number (Boolean: 0/1 or true/false)."""
         names, values, strings = [], [], {}
         given: dict[str, float] = {}
         for name, value in start.items():
@@ -358,8 +353,7 @@ class FmuSystem(VariableNames):
         ``gradient_storage`` (``auto``, ``dense``, ``sparse``, ``recompute``) and
         ``gradient_memory_mb`` (default ``jacobian_storage.DEFAULT_MEMORY_MB``) say how the Jacobians
         of ``record_stages``/``jacobians_at`` are kept (:mod:`fmu_falsifier.fmu.linear.jacobian_storage`);
-        ``info["gradient_storage"]`` says which ran.
-        """
+        ``info["gradient_storage"]`` says which ran."""
         times = np.asarray(times, dtype=float)
         if times.ndim != 1 or len(times) < 2 or not np.all(np.diff(times) > 0):
             raise SignalError("simulation grid: expected at least two strictly increasing times")

@@ -258,10 +258,13 @@ def search_requirement(spec: Spec, requirement: str, *, method: str | None = Non
     budget = spec.budget(max_simulations=max_simulations, max_seconds=max_seconds)
     seed = spec.seed if seed is None else seed
     witnesses = Witnesses()   # the margin's runs are the search's candidates too: a violating vertex counts
-    want = margin or stop_on_margin is not None
+    want = (margin and spec.margin) or stop_on_margin is not None
     most = budget.max_simulations
     skipped = want and most is not None and margin_cost(problem) > most
-    if skipped:
+    if margin and not want:
+        skipped, found, name, checked = True, None, "", None
+        why = "the spec turns the margin off ([search] margin = false)"
+    elif skipped:
         found, name, why, checked = (None, "", f"the margin needs up to {margin_cost(problem)} simulations, more "
                                      f"than the budget's {most}: the budget goes to the search", None)
     else:

@@ -14,7 +14,7 @@ import re
 from pathlib import Path
 
 import pytest
-from cli_run import ROOT, cli
+from cli_run import ROOT, cli, one_error_line
 from shipped_specs import shipped_spec
 
 from fmu_falsifier import load_spec, worst_case_margin
@@ -84,3 +84,29 @@ def test_an_untrusted_margin_never_holds_with_room():
     assert not wild.trusted and wild.value == 0.9 and not wild.holds_with_room
     assert "not trusted" in wild.describe() and "not trusted" in wild.checked
     assert not margin(float("nan"), 0.9).trusted
+
+
+def spec_without_margin(tmp_path: Path, fmu: Path, value: str = "false") -> Path:
+    path = tank_spec(tmp_path, fmu)
+    path.write_text(path.read_text().replace("[search]\n", f"[search]\nmargin = {value}\n", 1))
+    return path
+
+
+def test_a_spec_can_turn_the_margin_off(fmu_path, tmp_path):
+    """``[search] margin = false``: no margin simulations, the note says why; --stop-on-margin still asks."""
+    on = json.loads(cli("run", tank_spec(tmp_path, fmu_path("TankPI")), "--json", "--max-sims", "12",
+                        "--method", "ur", "--seed", "3").stdout)
+    spec = spec_without_margin(tmp_path, fmu_path("TankPI"))
+    off = json.loads(cli("run", spec, "--json", "--max-sims", "12", "--method", "ur", "--seed", "3").stdout)
+    assert on["margin"] is not None and off.get("margin") is None
+    assert off["margin_note"] == "the spec turns the margin off ([search] margin = false)"
+    assert "worst-case margin not available" not in cli("run", spec, "--max-sims", "12", "--method", "ur").stderr
+    asked = json.loads(cli("run", spec, "--json", "--max-sims", "12", "--method", "ur",
+                           "--stop-on-margin", "100").stdout)
+    assert asked["margin"] is not None   # an explicit request on the command line beats the spec
+
+
+def test_a_margin_switch_that_is_not_a_boolean_is_refused(fmu_path, tmp_path):
+    spec = spec_without_margin(tmp_path, fmu_path("TankPI"), '"no"')
+    line = one_error_line(cli("run", spec, "--max-sims", "12"))
+    assert str(spec) in line and "margin" in line and "expected true or false, found" in line, line

@@ -49,7 +49,7 @@ INPUT_KEYS = ("range", "nominal", "parameterization", "control_points", "varying
 #: parameterization only shapes the samplers: the paper's whole-signal descent)
 INPUT_CLASSES = ("declared", "free")
 REQ_KEYS = ("formula", "description")
-SEARCH_KEYS = ("method", "options", "robust", "confirm_below")
+SEARCH_KEYS = ("method", "options", "robust", "confirm_below", "margin")
 BUDGET_KEYS = ("max_simulations", "max_seconds", "max_linearizations")
 #: Most grid points a spec may ask for.
 MAX_GRID_POINTS = 10_000_000
@@ -111,7 +111,8 @@ def _validate(path: Path, text: str, data: dict[str, Any], system: Any, opener: 
     seed = _seed(c, data)
     simulation = _sim_options(c, data, "simulation", SimulationOptions())
     confirmations = _confirmations(c, data, grid, system)
-    robust = _robust(c, data)
+    robust = _flag(c, data, "robust")
+    margin = _flag(c, data, "margin", True)
     confirm_below = _confirm_below(c, data)
     inputs = _inputs(c, data, system, grid, horizon)
     fixed, searched = _start_values(c, data, system)
@@ -130,7 +131,7 @@ def _validate(path: Path, text: str, data: dict[str, Any], system: Any, opener: 
                 grid=float(grid), inputs=tuple(inputs), fixed_start=fixed, searched_start=tuple(searched),
                 requirements=tuple(requirements), simulation=simulation,
                 confirmation=confirmations[0] if confirmations else TIGHT, confirmations=confirmations,
-                robust=robust, confirm_below=confirm_below,
+                robust=robust, confirm_below=confirm_below, margin=margin,
                 method=method, method_options=dict(options), max_simulations=_int(max_sims),
                 max_seconds=None if max_secs is None else float(max_secs), max_linearizations=_int(max_lins),
                 seed=seed, markers=markers, data=data, text=text, interface=interface, _system=system)
@@ -435,13 +436,14 @@ def _confirmations(c: Checker, data: dict[str, Any], grid: float | None,
     return tuple(settings)
 
 
-def _robust(c: Checker, data: dict[str, Any]) -> bool:
-    """``[search] robust = true``: score every candidate by its worst robustness over the ensemble."""
+def _flag(c: Checker, data: dict[str, Any], key: str, default: bool = False) -> bool:
+    """A ``[search]`` switch: ``robust = true`` scores every candidate by its worst robustness over the
+    ensemble; ``margin = false`` skips the worst-case margin before the search."""
     search = data.get("search")
-    v = search.get("robust", False) if isinstance(search, dict) else False
+    v = search.get(key, default) if isinstance(search, dict) else default
     if not isinstance(v, bool):
-        c.add("search", "robust", f"expected true or false, found {type_name(v)}", v)
-        return False
+        c.add("search", key, f"expected true or false, found {type_name(v)}", v)
+        return default
     return v
 
 

@@ -99,6 +99,9 @@ class Spec:
     robust: bool = False
     #: ``[search] confirm_below``: near misses below this robustness are confirmed too
     confirm_below: float = 0.0
+    #: ``[search] margin``: take the worst-case margin before the search (``false``: the spec's author
+    #: knows it cannot hold here, e.g. a hybrid loop whose linearization fails its check)
+    margin: bool = True
 
     # -- the pieces of a falsification -----------------------------------------------------------------
     @cached_property

@@ -138,3 +138,16 @@ def test_the_smooth_gradient_table_runs_one_case(shipped_fmus):
     assert done.returncode == 0, done.stderr
     rows = [line for line in done.stdout.splitlines() if line.startswith("mss0_free")]
     assert rows and all("smooth=on" in r and "falsified 1/1" in r for r in rows), done.stdout
+
+
+def test_the_zelus_port_comparison_tells_the_two_cc_models_apart_at_a_corner(shipped_fmus):
+    """zlscheck's CC5 anchor comes from its Euler port: there full throttle and brake violate CC5, on the FMU not."""
+    done = script("benchmarks/cc_zelus_port.py", "--scan", "0")
+    assert done.returncode == 0, done.stderr
+    rows = {tuple(c.strip() for c in line.split("|")[1:3]): [c.strip().strip("*") for c in line.split("|")[3:-1]]
+            for line in done.stdout.splitlines() if line.startswith("| 1, ")}
+    names = ["CC1", "CC2", "CC3", "CC4", "CC5", "CCx"]
+    fmu, ported = (dict(zip(names, map(float, rows[("1, 1", m)]), strict=True)) for m in ("FMU (fmpy)", "Zélus port"))
+    assert fmu["CC5"] > 0.5 and ported["CC5"] < -0.2, (fmu, ported)       # +0.550 against -0.277
+    full = dict(zip(names, map(float, rows[("1, 0", "FMU (fmpy)")]), strict=True))
+    assert full["CC1"] == pytest.approx(-251.228, abs=1e-3)                 # the spec's CC1 at full throttle

@@ -43,6 +43,7 @@ from .trace import read_csv, write_csv
 if TYPE_CHECKING:
     from .problem import Problem
     from .search.base import Result
+    from .signals import Candidate
     from .spec import Spec
 
 RESULT_FILE = "result.json"
@@ -101,6 +102,40 @@ def read_counterexample(path: str | Path, names: Sequence[str], times: np.ndarra
                           f"expected time,{','.join(names)}")
     table.require_span(float(times[0]), float(times[-1]))
     return table.sample(times, names)
+
+
+def check_in_ranges(path: str, problem: Problem, w: np.ndarray) -> None:
+    """A counterexample must lie in the spec's input box: one outside it proves nothing."""
+    lo, hi = problem.inputs.lower, problem.inputs.upper
+    tol = 1e-9 * np.maximum(1.0, np.maximum(np.abs(lo), np.abs(hi)))
+    for i, name in enumerate(problem.inputs.names):
+        bad = np.nonzero((w[i] < lo[i] - tol[i]) | (w[i] > hi[i] + tol[i]))[0]
+        if len(bad):
+            k = int(bad[0])
+            raise SignalError(f"{path}: input {name!r} at t={problem.times[k]:g} is {w[i, k]:g}, which lies "
+                              f"outside the spec's range [{lo[i]:g}, {hi[i]:g}]")
+
+
+def read_warm_start(path: str | Path, problem: Problem) -> Candidate:
+    """A counterexample CSV (``X.csv``, and the start values of ``X.start.json`` beside it when the spec
+    searches some) as a candidate of ``problem``, for a run to start from
+    (:mod:`fmu_falsifier.search.warm`); without start values the searched ones are their nominals."""
+    from .signals import Candidate
+
+    w = read_counterexample(path, problem.inputs.names, problem.times)
+    check_in_ranges(str(path), problem, w)
+    x0 = problem.initial.nominal()
+    beside = start_file(path)
+    if problem.initial.ranges and beside.is_file():
+        values = read_start_values(beside)
+        for i, r in enumerate(problem.initial.ranges):
+            if r.name in values:
+                v = float(values[r.name])
+                if not r.lower - 1e-9 * max(1.0, abs(r.lower)) <= v <= r.upper + 1e-9 * max(1.0, abs(r.upper)):
+                    raise SignalError(f"{beside}: start value {r.name} = {v:g} lies outside the spec's range "
+                                      f"[{r.lower:g}, {r.upper:g}]")
+                x0[i] = v
+    return Candidate(x0, w, origin="warm-start")
 
 
 def start_file(csv_path: str | Path) -> Path:

@@ -15,7 +15,7 @@ requirement gets the same verdict whichever way it is run:
 from __future__ import annotations
 
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -56,6 +56,8 @@ class Verdict:
     margin_skipped: bool = False
     stopped_on_margin: bool = False
     notes: list[str] = field(default_factory=list)
+    #: the counterexample CSVs the run simulated first and started from
+    warm_start: tuple[str, ...] = ()
 
     @property
     def falsified(self) -> bool:
@@ -98,6 +100,8 @@ class Verdict:
         elif self.margin_note:
             doc["margin_note"] = self.margin_note
         doc["stopped_on_margin"] = self.stopped_on_margin
+        if self.warm_start:
+            doc["warm_start"] = list(self.warm_start)
         doc["input_class"] = self.input_class   # the class the search ranged over (the counterexample's)
         best = self.result.best
         doc["found_by"] = best.candidate.origin if self.falsified and best is not None else None
@@ -235,7 +239,8 @@ def search_requirement(spec: Spec, requirement: str, *, method: str | None = Non
                        seed: int | None = None, out_dir: str | Path | None = None, margin: bool = True,
                        stop_on_margin: float | None = None,
                        callback: Callable[[Evaluation], None] | None = None,
-                       note: Callable[[str], None] | None = None, check_gradient: bool = True) -> Verdict:
+                       note: Callable[[str], None] | None = None, check_gradient: bool = True,
+                       warm_start: Sequence[str | Path] = ()) -> Verdict:
     """Search one requirement of ``spec`` (see the module docstring for the steps).
 
     Raises :class:`~fmu_falsifier.support.UnsupportedError` before any simulation when the harness
@@ -244,6 +249,8 @@ def search_requirement(spec: Spec, requirement: str, *, method: str | None = Non
     :func:`~fmu_falsifier.support.notes`' lines before the search. ``check_gradient``: the margin's
     linearization and the search's gradient are checked against differences of the simulation
     before they are used (the margin's check is reused by a search in the same gradient mode).
+    ``warm_start``: counterexample CSVs simulated first and started from, besides the spec's own
+    (``[search] warm_start``, :mod:`fmu_falsifier.search.warm`).
     """
     from .search.base import falsify
 
@@ -257,6 +264,9 @@ def search_requirement(spec: Spec, requirement: str, *, method: str | None = Non
         note(line)
     budget = spec.budget(max_simulations=max_simulations, max_seconds=max_seconds)
     seed = spec.seed if seed is None else seed
+    from .report import read_warm_start
+    warm_paths = tuple(str(p) for p in (*spec.warm_start, *warm_start))
+    warm = [read_warm_start(p, problem) for p in warm_paths]
     witnesses = Witnesses()   # the margin's runs are the search's candidates too: a violating vertex counts
     want = (margin and spec.margin) or stop_on_margin is not None
     most = budget.max_simulations
@@ -281,7 +291,8 @@ def search_requirement(spec: Spec, requirement: str, *, method: str | None = Non
     if stop and found is not None and stop_on_margin is not None:
         callback = _stopper(found, stop_on_margin, callback)
     result = falsify(problem, search=strategy, budget=budget, seed=seed, callback=callback,
-                     check_gradient=check_gradient, gradient_check=checked, witnesses=witnesses)
+                     check_gradient=check_gradient, gradient_check=checked, witnesses=witnesses,
+                     warm_start=warm)
     if result.best is None:
         first = next((h.error for h in result.history if h.error), None)
         raise FalsifierError(f"{spec.path}: requirement {requirement!r}: none of the {result.simulations} "
@@ -289,7 +300,7 @@ def search_requirement(spec: Spec, requirement: str, *, method: str | None = Non
     verdict = Verdict(spec, requirement, problem, result, seed, margin=found if margin or stop else None,
                       margin_note=why, input_class=name or input_class(spec, problem)[1], margin_skipped=skipped,
                       stopped_on_margin=result.stop_reason.startswith(STOPPED_ON_MARGIN),
-                      notes=said)
+                      notes=said, warm_start=warm_paths)
     if out_dir is not None:
         from .report import write_artifacts
         with timing.phase("artifacts"):

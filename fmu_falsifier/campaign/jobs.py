@@ -60,6 +60,8 @@ class ProblemSetup:
     method_options: Mapping[str, Any] = field(default_factory=dict)
     #: a spec's own options per method (its input class for the descents), used instead of the above
     options_of: Callable[[str], dict[str, Any]] | None = None
+    #: candidates every run simulates first and starts from (a spec's ``[search] warm_start``)
+    warm_start: tuple[Any, ...] = ()
 
     def options_for(self, method: str, options: Mapping[str, Any]) -> dict[str, Any]:
         if self.options_of is not None:
@@ -91,8 +93,12 @@ def spec_setup(spec: Spec, requirement: str | None) -> ProblemSetup:
         defaults["parameterization"] = spec.parameterization()
     # the spec's strategy options, as `run` and `check` build them: a declared input class keeps every
     # method's descent in it (a campaign's counterexamples lie in the class, as the CLI's do)
-    return ProblemSetup(spec.problem(requirement), defaults, spec.method, dict(spec.method_options),
-                        options_of=spec.strategy_options)
+    from ..report import read_warm_start
+
+    problem = spec.problem(requirement)
+    return ProblemSetup(problem, defaults, spec.method, dict(spec.method_options),
+                        options_of=spec.strategy_options,
+                        warm_start=tuple(read_warm_start(p, problem) for p in spec.warm_start))
 
 
 def run_seed(base_seed: int, run: int) -> int:
@@ -176,7 +182,7 @@ def run_job(job: Job) -> Row:
         setup = _setup(job)
         strategy = make_strategy(job.method, **setup.options_for(job.method, job.options))
         result = falsify(setup.problem, search=strategy, budget=job.budget, seed=job.seed,
-                         check_gradient=job.check_gradient)
+                         check_gradient=job.check_gradient, warm_start=setup.warm_start)
     except Exception as exc:  # a bad spec, option or FMU: recorded, the campaign goes on
         return error_row(job, f"{type(exc).__name__}: {exc}", detail=traceback.format_exc(limit=8),
                          wall_seconds=time.perf_counter() - t0)

@@ -106,10 +106,13 @@ def method_name(s: str) -> str:
 
 def add_search_options(p: argparse.ArgumentParser, method: bool = True) -> None:
     """``--method``, ``--seed``, budgets, ``--out``, ``--isolate``, ``--no-margin``, ``--no-gradient-check``
-    (run, check, experiment)."""
+    (run, check, experiment); ``--warm-start`` (run, check)."""
     if method:
         p.add_argument("--method", metavar="METHOD", type=method_name, action=StoreWithMethods,
                        help="override the spec's search method: one of %(methods)s")
+        p.add_argument("--warm-start", action="append", default=[], metavar="CSV",
+                       help="a counterexample CSV (with X.start.json beside it for start values) simulated "
+                       "first and searched from, besides the spec's [search] warm_start; repeatable")
     p.add_argument("--seed", type=seed, help="override the spec's seed")
     p.add_argument("--max-sims", type=positive_int, metavar="N", help="simulation budget")
     p.add_argument("--time-limit", type=positive_float, metavar="S", help="time budget (s)")

@@ -19,20 +19,6 @@ if TYPE_CHECKING:
     from ..spec import Spec
 
 
-def check_in_ranges(path: str, problem: Any, w: np.ndarray) -> None:
-    """A counterexample must lie in the spec's input box: one outside it proves nothing."""
-    import numpy as np
-
-    lo, hi = problem.inputs.lower, problem.inputs.upper
-    tol = 1e-9 * np.maximum(1.0, np.maximum(np.abs(lo), np.abs(hi)))
-    for i, name in enumerate(problem.inputs.names):
-        bad = np.nonzero((w[i] < lo[i] - tol[i]) | (w[i] > hi[i] + tol[i]))[0]
-        if len(bad):
-            k = int(bad[0])
-            raise SignalError(f"{path}: input {name!r} at t={problem.times[k]:g} is {w[i, k]:g}, which lies "
-                              f"outside the spec's range [{lo[i]:g}, {hi[i]:g}]")
-
-
 def replay_start(args: argparse.Namespace, csv_path: Path) -> tuple[dict[str, float], str]:
     """Start values and where they came from: ``--start-file``, else ``X.start.json`` beside the CSV
     ``X.csv``, else the ``start`` of a ``result.json`` beside it; ``--start NAME=VALUE`` on top."""
@@ -91,7 +77,7 @@ def _plot(path: str, spec: Spec, trace: Any, requirement: str, rob: Any, source:
 def cmd_replay(args: argparse.Namespace) -> int:
     """Re-simulate a counterexample CSV at tight tolerance and print each requirement's robustness."""
     from .. import stl
-    from ..report import read_counterexample, robustness_document
+    from ..report import check_in_ranges, read_counterexample, robustness_document
     from ..signals import Candidate
 
     spec = load(args.spec, args)

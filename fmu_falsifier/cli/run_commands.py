@@ -114,7 +114,8 @@ def run_one(spec: Spec, requirement: str, args: argparse.Namespace, out: str | N
                 spec, requirement, method=args.method, max_simulations=args.max_sims, max_seconds=args.time_limit,
                 seed=args.seed, out_dir=out, margin=not getattr(args, "no_margin", False),
                 stop_on_margin=getattr(args, "stop_on_margin", None), callback=callback, note=say,
-                check_gradient=not getattr(args, "no_gradient_check", False))
+                check_gradient=not getattr(args, "no_gradient_check", False),
+                warm_start=getattr(args, "warm_start", []))
     if verdict.gradient_failure:
         say(f"{verdict.label}: {verdict.gradient_failure}")
     if verdict.margin is None and verdict.margin_note and not verdict.margin_skipped:

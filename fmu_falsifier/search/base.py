@@ -22,7 +22,7 @@ from __future__ import annotations
 import abc
 import math
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -35,6 +35,7 @@ from ..gradients import Gradient, gradient, searched_inputs
 from ..gradients.sampled import sampled_gradient
 from ..gradients.self_check import SelfCheck
 from ..problem import Candidate, Evaluation, Problem, Witnesses
+from .warm import evaluate_warm_starts
 
 
 @dataclass
@@ -53,8 +54,11 @@ class SearchContext:
     def __init__(self, problem: Problem, budget: Budget, seed: int | None,
                  callback: Callable[[Evaluation], None] | None = None, confirm: bool = True,
                  check_gradient: bool = True, gradient_check: SelfCheck | None = None,
-                 witnesses: Witnesses | None = None) -> None:
+                 witnesses: Witnesses | None = None, warm_start: Sequence[Candidate] = ()) -> None:
         self.problem = problem
+        #: candidates simulated before the search (:mod:`~fmu_falsifier.search.warm`), and the best of them
+        self.warm_start = tuple(warm_start)
+        self.warm_best: Evaluation | None = None
         #: the run's other violating simulations (:class:`~fmu_falsifier.problem.Witnesses`), taken and
         #: confirmed like the search's own candidates (:meth:`take_witnesses`)
         self.witnesses = witnesses if witnesses is not None else Witnesses()
@@ -375,7 +379,7 @@ class Result:
 def falsify(problem: Problem, *, search: Strategy, budget: Budget | None = None, seed: int | None = 0,
             callback: Callable[[Evaluation], None] | None = None, confirm: bool = True,
             check_gradient: bool = True, gradient_check: SelfCheck | None = None,
-            witnesses: Witnesses | None = None) -> Result:
+            witnesses: Witnesses | None = None, warm_start: Sequence[Candidate] = ()) -> Result:
     """Search for a falsifying candidate of ``problem`` with ``search`` within ``budget``.
 
     Stops at the first negative robustness that a re-simulation under the primary confirmation
@@ -387,14 +391,18 @@ def falsify(problem: Problem, *, search: Strategy, budget: Budget | None = None,
     gradient's difference runs, a vertex jump, ...) is watched too: one that violates the requirement is
     confirmed and, confirmed, is the counterexample. ``witnesses``: what was recorded before the search
     (the margin's runs, :meth:`Problem.watch <fmu_falsifier.problem.Problem.watch>`), taken first.
+    ``warm_start``: candidates simulated before the search, the best of them where it starts
+    (:mod:`~fmu_falsifier.search.warm`).
     """
     budget = budget or Budget()
-    ctx = SearchContext(problem, budget, seed, callback, confirm, check_gradient, gradient_check, witnesses)
+    ctx = SearchContext(problem, budget, seed, callback, confirm, check_gradient, gradient_check, witnesses,
+                        warm_start)
     t0 = time.perf_counter()
     before = problem.watch(ctx.witnesses)
     try:
         try:
             ctx.take_witnesses()
+            evaluate_warm_starts(ctx)
             search.run(ctx)
             reason = "search converged"
         except Falsified:

@@ -37,6 +37,7 @@ from ..stl import DEFAULT_TEMPERATURE, smooth_robustness
 from .base import SearchContext, Strategy
 from .impulse import response_gradient
 from .smooth import SMOOTH_MODES, improves, smooth_point, tally
+from .warm import project
 
 __all__ = ["GradientDescent", "auto_mode"]
 
@@ -144,7 +145,7 @@ class GradientDescent(Strategy):
         lin = "stages" if self.vertex_jumps and self.linearize not in ("sampled", None) else self.linearize
         if self.mode in ("sampled", PERTURBATION, IMPULSE):
             lin = None if lin != "stages" else lin   # plain candidates; accepted ones differentiated
-        start = ctx.evaluate(ctx.problem.nominal(), linearize=lin, stride=self.stride)
+        start = ctx.evaluate(self._first(ctx), linearize=lin, stride=self.stride)
         self.descend(ctx, start)
         state = None
         while True:
@@ -159,6 +160,15 @@ class GradientDescent(Strategy):
             ev = ctx.evaluate(cand, linearize=lin, stride=self.stride)
             state.tell(cand, ev)
             self.descend(ctx, ev)
+
+    def _first(self, ctx: SearchContext) -> Candidate:
+        """Where the descent starts: the best warm start (in the family, with one), else the nominal."""
+        if ctx.warm_best is None:
+            return ctx.problem.nominal()
+        if self.parameterization is None:
+            return ctx.warm_best.candidate
+        par = self._bound(ctx.problem)
+        return par.candidate(project(par, ctx.warm_best.candidate), origin=ctx.warm_best.candidate.origin)
 
     def descend(self, ctx: SearchContext, start: Evaluation) -> Evaluation:
         """Run Algorithm 1 from an evaluated candidate; return the best evaluation reached."""

@@ -24,6 +24,7 @@ import numpy as np
 from ..parameterization import Parameterization, Scheme, as_scheme, bind
 from ..problem import Candidate, Evaluation
 from .base import Sampler, SamplerSearch, SamplerState, SearchContext, Strategy
+from .warm import centre
 
 ParameterizationLike = Any  # Scheme | ControlPoints | Parameterization | Mapping | None
 
@@ -156,7 +157,11 @@ class SimulatedAnnealing(Sampler):
 
     def start(self, ctx: SearchContext) -> SamplerState:
         par = _bound(self.parameterization, ctx)
-        return _corners_first(self, par, ctx.rng, _SAState(self, par, ctx.rng))
+        state = _SAState(self, par, ctx.rng)
+        start = centre(ctx, par)
+        if start is not None and ctx.warm_best is not None:   # the chain starts at the best warm start
+            state.current, state.current_value = par.to_unit(start), ctx.warm_best.value
+        return _corners_first(self, par, ctx.rng, state)
 
 
 class _SAState(SamplerState):
@@ -249,15 +254,17 @@ class CmaEs(Sampler):
     """CMA-ES (the ``cma`` package) on the unit box of ``θ``, with restarts.
 
     ``sigma`` is relative to the box (the box is the unit cube for CMA-ES); the bounds are kept by
-    ``cma``'s ``BoundTransform``. When CMA-ES stops (its own termination criteria), it restarts
-    from a uniform random point, with the population multiplied by ``restart_popsize_factor``
-    (IPOP; 1 keeps it). Failed simulations are told as worse than every finite value of their
-    generation. Normal samples come from ``ctx.rng`` (``cma``'s ``randn`` option), so runs are
+    ``cma``'s ``BoundTransform``. With a warm start the first mean is the best warm start and the
+    first step size ``warm_sigma`` (a warm start says: search near here). When CMA-ES stops (its own
+    termination criteria), it restarts from a uniform random point, with the population multiplied
+    by ``restart_popsize_factor`` (IPOP; 1 keeps it). Failed simulations are told as worse than every
+    finite value of their generation. Normal samples come from ``ctx.rng`` (``cma``'s ``randn`` option), so runs are
     reproducible without touching NumPy's global random state.
     """
 
     parameterization: ParameterizationLike = None
     sigma: float = 0.3
+    warm_sigma: float = 0.05
     popsize: int | None = None
     restart_popsize_factor: float = 2.0
     options: dict[str, Any] = field(default_factory=dict)
@@ -265,18 +272,22 @@ class CmaEs(Sampler):
     name = "cmaes"
 
     def __post_init__(self) -> None:
-        if not 0 < self.sigma <= 1:
-            raise ValueError(f"CmaEs.sigma is relative to the box and must be in (0, 1], got {self.sigma}")
+        for name in ("sigma", "warm_sigma"):
+            if not 0 < getattr(self, name) <= 1:
+                raise ValueError(f"CmaEs.{name} is relative to the box and must be in (0, 1], "
+                                 f"got {getattr(self, name)}")
         import cma  # noqa: F401  (imported now, so that the import does not eat into a run's time budget)
 
     def start(self, ctx: SearchContext) -> SamplerState:
         par = _bound(self.parameterization, ctx)
-        return _corners_first(self, par, ctx.rng, _CmaState(self, par, ctx.rng))
+        return _corners_first(self, par, ctx.rng, _CmaState(self, par, ctx.rng, centre(ctx, par)))
 
 
 class _CmaState(SamplerState):
-    def __init__(self, cfg: CmaEs, par: Parameterization, rng: np.random.Generator) -> None:
+    def __init__(self, cfg: CmaEs, par: Parameterization, rng: np.random.Generator,
+                 start: np.ndarray | None = None) -> None:
         self.cfg, self.par, self.rng = cfg, par, rng
+        self.start = start   # the best warm start's θ: the first mean
         self.popsize = cfg.popsize
         self.restarts = 0
         self.es: Any = None
@@ -294,9 +305,12 @@ class _CmaState(SamplerState):
             opts["popsize"] = int(self.popsize)
         opts.update(self.cfg.options)
         x0 = self.rng.uniform(size=self.par.dimension) if self.restarts else np.full(self.par.dimension, 0.5)
+        sigma = self.cfg.sigma
+        if self.start is not None and not self.restarts:
+            x0, sigma = self.par.to_unit(self.start), self.cfg.warm_sigma
         if self.par.dimension == 1:  # cma needs at least 2 dimensions; pad with a dummy coordinate
             x0 = np.append(x0, 0.5)
-        self.es = cma.CMAEvolutionStrategy(x0, self.cfg.sigma, opts)
+        self.es = cma.CMAEvolutionStrategy(x0, sigma, opts)
         self.popsize = self.es.popsize
 
     def ask(self) -> Candidate:
@@ -365,7 +379,8 @@ class NelderMead(Strategy):
                 raise _Restart()
             return math.inf
 
-        u0 = par.to_unit(par.nominal())
+        start = centre(ctx, par)
+        u0 = par.to_unit(par.nominal() if start is None else start)
         while True:
             failures[0] = 0
             simplex = np.vstack([u0] + [u0 + self.step * np.eye(dim)[i] for i in range(dim)])

@@ -49,7 +49,7 @@ INPUT_KEYS = ("range", "nominal", "parameterization", "control_points", "varying
 #: parameterization only shapes the samplers: the paper's whole-signal descent)
 INPUT_CLASSES = ("declared", "free")
 REQ_KEYS = ("formula", "description")
-SEARCH_KEYS = ("method", "options", "robust", "confirm_below", "margin")
+SEARCH_KEYS = ("method", "options", "robust", "confirm_below", "margin", "warm_start")
 BUDGET_KEYS = ("max_simulations", "max_seconds", "max_linearizations")
 #: Most grid points a spec may ask for.
 MAX_GRID_POINTS = 10_000_000
@@ -114,6 +114,7 @@ def _validate(path: Path, text: str, data: dict[str, Any], system: Any, opener: 
     robust = _flag(c, data, "robust")
     margin = _flag(c, data, "margin", True)
     confirm_below = _confirm_below(c, data)
+    warm = _warm_start(c, data, path)
     inputs = _inputs(c, data, system, grid, horizon)
     fixed, searched = _start_values(c, data, system)
     if system is not None and not inputs and not searched:
@@ -131,7 +132,7 @@ def _validate(path: Path, text: str, data: dict[str, Any], system: Any, opener: 
                 grid=float(grid), inputs=tuple(inputs), fixed_start=fixed, searched_start=tuple(searched),
                 requirements=tuple(requirements), simulation=simulation,
                 confirmation=confirmations[0] if confirmations else TIGHT, confirmations=confirmations,
-                robust=robust, confirm_below=confirm_below, margin=margin,
+                robust=robust, confirm_below=confirm_below, margin=margin, warm_start=warm,
                 method=method, method_options=dict(options), max_simulations=_int(max_sims),
                 max_seconds=None if max_secs is None else float(max_secs), max_linearizations=_int(max_lins),
                 seed=seed, markers=markers, data=data, text=text, interface=interface, _system=system)
@@ -456,6 +457,22 @@ def _confirm_below(c: Checker, data: dict[str, Any]) -> float:
               f"{toml_text(v) if isinstance(v, int | float | str) else type_name(v)}", v)
         return 0.0
     return float(v)
+
+
+def _warm_start(c: Checker, data: dict[str, Any], path: Path) -> tuple[Path, ...]:
+    """``[search] warm_start = "X.csv"`` (or a list): counterexample CSVs the run simulates first and
+    starts from (relative to the spec file)."""
+    search = data.get("search")
+    v = search.get("warm_start", []) if isinstance(search, dict) else []
+    items = [v] if isinstance(v, str) else v
+    if not isinstance(items, list) or not all(isinstance(x, str) for x in items):
+        c.add("search", "warm_start", f"expected a CSV path or a list of them, found {type_name(v)}", v)
+        return ()
+    found = tuple((path.parent / x).resolve() for x in items)
+    for x, f in zip(items, found, strict=True):
+        if not f.is_file():
+            c.add("search", "warm_start", f"no such file {f} (paths are relative to the spec file)", x)
+    return found
 
 
 def _input(c: Checker, table: str, name: str, d: dict[str, Any], grid: float | None,

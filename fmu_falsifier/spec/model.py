@@ -102,6 +102,8 @@ class Spec:
     #: ``[search] margin``: take the worst-case margin before the search (``false``: the spec's author
     #: knows it cannot hold here, e.g. a hybrid loop whose linearization fails its check)
     margin: bool = True
+    #: ``[search] warm_start``: counterexample CSVs the run simulates first and starts from
+    warm_start: tuple[Path, ...] = ()
 
     # -- the pieces of a falsification -----------------------------------------------------------------
     @cached_property

@@ -140,3 +140,17 @@ def test_a_warm_start_that_cannot_be_read_is_a_one_line_error(fmu_path, tmp_path
     bad.write_text("time,throttle\n0,1\n30,1\n")
     line = one_error_line(cli("run", spec, "--no-margin", "--warm-start", bad))
     assert str(bad) in line and "'throttle'" in line, line
+
+
+def test_cmaes_local_restarts_search_around_the_best_point_so_far(linear):
+    """Every other restart is local: from the best point of the runs before, with step local_sigma."""
+    problem = linear_problem(linear, "always (y1 < 1000)")
+    opts = dict(popsize=4, local_restarts=True, local_sigma=0.001, options={"maxiter": 2}, **HOLD4)
+    result, seen = run(problem, "cmaes", [], 24, **opts)
+    values = [h.value for h in result.history]
+    best = seen[int(np.argmin(values[:8]))]                   # the first (global) run: 2 generations of 4
+    for cand in seen[8:16]:                                   # the local run around it
+        assert np.abs(cand.w - best.w).max() < 0.02, (cand.params, best.params)
+    assert max(np.abs(c.w - best.w).max() for c in seen[16:24]) > 0.05   # then a global one again
+    with pytest.raises(ValueError, match="restart_patience"):
+        make_strategy("cmaes", restart_patience=0)

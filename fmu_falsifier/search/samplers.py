@@ -257,9 +257,13 @@ class CmaEs(Sampler):
     ``cma``'s ``BoundTransform``. With a warm start the first mean is the best warm start and the
     first step size ``warm_sigma`` (a warm start says: search near here). When CMA-ES stops (its own
     termination criteria), it restarts from a uniform random point, with the population multiplied
-    by ``restart_popsize_factor`` (IPOP; 1 keeps it). Failed simulations are told as worse than every
-    finite value of their generation. Normal samples come from ``ctx.rng`` (``cma``'s ``randn`` option), so runs are
-    reproducible without touching NumPy's global random state.
+    by ``restart_popsize_factor`` (IPOP; 1 keeps it). ``local_restarts``: every other restart is
+    instead a local one, from the best point found so far with step ``local_sigma`` and the default
+    population (a run that converged near a violation searches around it again, as a warm start
+    would). ``restart_patience``: a run whose best has not improved in that many evaluations stops
+    too. Failed simulations are told as worse than every finite value of their generation. Normal
+    samples come from ``ctx.rng`` (``cma``'s ``randn`` option), so runs are reproducible without
+    touching NumPy's global random state.
     """
 
     parameterization: ParameterizationLike = None
@@ -267,12 +271,18 @@ class CmaEs(Sampler):
     warm_sigma: float = 0.05
     popsize: int | None = None
     restart_popsize_factor: float = 2.0
+    local_restarts: bool = False
+    local_sigma: float = 0.05
+    restart_patience: int | None = None
     options: dict[str, Any] = field(default_factory=dict)
     constant_corners: bool = False
     name = "cmaes"
 
     def __post_init__(self) -> None:
-        for name in ("sigma", "warm_sigma"):
+        if self.restart_patience is not None and self.restart_patience < 1:
+            raise ValueError(f"CmaEs.restart_patience must be a positive number of evaluations, "
+                             f"got {self.restart_patience}")
+        for name in ("sigma", "warm_sigma", "local_sigma"):
             if not 0 < getattr(self, name) <= 1:
                 raise ValueError(f"CmaEs.{name} is relative to the box and must be in (0, 1], "
                                  f"got {getattr(self, name)}")
@@ -290,6 +300,10 @@ class _CmaState(SamplerState):
         self.start = start   # the best warm start's θ: the first mean
         self.popsize = cfg.popsize
         self.restarts = 0
+        self.local = start is not None          # the current run searches around a point
+        self.best_u: np.ndarray | None = None   # the best point told so far (unit box), and its value
+        self.best_value = math.inf
+        self.run_best, self.since_improved = math.inf, 0
         self.es: Any = None
         self.pending: list[np.ndarray] = []
         self.asked: list[np.ndarray] = []
@@ -308,10 +322,17 @@ class _CmaState(SamplerState):
         sigma = self.cfg.sigma
         if self.start is not None and not self.restarts:
             x0, sigma = self.par.to_unit(self.start), self.cfg.warm_sigma
+        elif self.local and self.best_u is not None:
+            x0, sigma = self.best_u[:self.par.dimension], self.cfg.local_sigma
+            opts.pop("popsize", None)
+            if self.cfg.popsize is not None:
+                opts["popsize"] = int(self.cfg.popsize)
+        self.run_best, self.since_improved = math.inf, 0
         if self.par.dimension == 1:  # cma needs at least 2 dimensions; pad with a dummy coordinate
             x0 = np.append(x0, 0.5)
         self.es = cma.CMAEvolutionStrategy(x0, sigma, opts)
-        self.popsize = self.es.popsize
+        if not self.local:
+            self.popsize = self.es.popsize
 
     def ask(self) -> Candidate:
         if not self.pending:
@@ -330,10 +351,17 @@ class _CmaState(SamplerState):
         worst = (finite.max() + 1.0 + abs(finite.max())) if finite.size else 1.0
         vals = np.where(np.isfinite(vals), vals, worst)
         self.es.tell(self.asked, vals.tolist())
+        k = int(np.argmin(vals))
+        if vals[k] < self.best_value:
+            self.best_value, self.best_u = float(vals[k]), self.asked[k]
+        self.since_improved = 0 if vals[k] < self.run_best else self.since_improved + len(vals)
+        self.run_best = min(self.run_best, float(vals[k]))
         self.asked, self.values = [], []
-        if self.es.stop():
+        patience = self.cfg.restart_patience
+        if self.es.stop() or (patience is not None and self.since_improved >= patience):
             self.restarts += 1
-            if self.popsize is not None:
+            self.local = self.cfg.local_restarts and not self.local and self.best_u is not None
+            if not self.local and self.popsize is not None:
                 self.popsize = int(round(self.popsize * self.cfg.restart_popsize_factor))
             self._new_es()
 

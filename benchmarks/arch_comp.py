@@ -121,8 +121,11 @@ def check_recorded_budget(out: Path, jobs: list[Any], budget: int) -> None:
 
 
 def recorded(out: Path, jobs: list[Any]) -> list[dict[str, Any]]:
-    """The latest recorded row of each job (a retried error row is superseded)."""
+    """The latest recorded row of each job (a retried error row is superseded), leaving out a row whose
+    spec has changed since it ran (its fingerprint says so): it measured another spec, and a resumed
+    run re-runs it. A note on standard error counts what was left out."""
     from fmu_falsifier.campaign import RESULTS, read_results
+    from fmu_falsifier.campaign.jobs import spec_fingerprint
     from fmu_falsifier.campaign.store import row_key
 
     keys = {j.key for j in jobs}
@@ -130,7 +133,20 @@ def recorded(out: Path, jobs: list[Any]) -> list[dict[str, Any]]:
     for r in read_results(out / RESULTS):
         if row_key(r) in keys:
             latest[row_key(r)] = r
-    return list(latest.values())
+    current: dict[str, str | None] = {}
+    kept, stale = [], 0
+    for r in latest.values():
+        spec = str(r.get("spec"))
+        if spec not in current:
+            current[spec] = spec_fingerprint(spec)
+        if r.get("spec_sha") is not None and r.get("spec_sha") != current[spec]:
+            stale += 1
+        else:
+            kept.append(r)
+    if stale:
+        sys.stderr.write(f"{stale} recorded run(s) of a spec that has changed since are left out of the table "
+                         "(resume the campaign to run them again)\n")
+    return kept
 
 
 def progress_printer(rows: list[arch_suite.SuiteRow]) -> Any:

@@ -311,3 +311,25 @@ def test_the_validator_csv_reader_takes_long_and_multi_line_matrices(tmp_path):
     p.write_text('"system","property","input"\n"SC","SCa","[0 1]"\n')
     with pytest.raises(ValidationError, match="line 1: missing column.*falsified"):
         read_lines(p)
+
+
+def test_runs_of_a_spec_edited_since_are_left_out_of_the_table(shipped_fmus, tmp_path):
+    """A recorded run measured the spec as it was: after an edit the table leaves it out (and says so)
+    until a resumed campaign runs it again."""
+    specs = tmp_path / "specs"
+    specs.mkdir()
+    text = (ROOT / "specs" / "arch" / "sc_i1.toml").read_text()
+    spec = specs / "sc_i1.toml"
+    spec.write_text(text.replace('fmu = "../../fmus/build/', f'fmu = "{(ROOT / "fmus" / "build").as_posix()}/'))
+    out = tmp_path / "out"
+    args = ["--rows", "SC/i1", "--runs", "1", "--budget", "4", "--workers", "1", "--out", str(out),
+            "--specs", str(specs)]
+    assert script(*args).returncode == 0
+    spec.write_text(spec.read_text() + "\n# edited\n")
+    summary = script("--summarize", *args)
+    assert summary.returncode == 0, summary.stderr
+    assert "1 recorded run(s) of a spec that has changed since are left out" in summary.stderr
+    assert table_line(summary.stdout, "SC/i1")[1] == "not run"
+    again = script(*args)
+    assert again.returncode == 0 and table_line(again.stdout, "SC/i1")[1] in {"0/1", "1/1"}
+    assert "left out" not in script("--summarize", *args).stderr

@@ -212,6 +212,22 @@ def _run_collecting(problem: Problem, method: str, sims: int, seed: int, **opts)
 
 
 @pytest.mark.parametrize("method", ["ur", "sa", "cmaes", "sa+gd"])
+def test_nominal_first_comes_before_the_corners(linear, method):
+    """``nominal_first = true``: the spec's nominal input once, first (not the box's centre); then the
+    corners, then the sampler; alone, it is followed by the sampler at once."""
+    space = InputSpace((InputRange("u1", -1.0, 1.0, 0.3), InputRange("u2", -1.0, 1.0, -0.6)), GRID)
+    problem = Problem(linear, Requirement.parse("always[0,2] (y1 <= 100)"), space,
+                      fixed_start={"x1": 0.0, "x2": 0.0, "x3": 0.0})
+    hold = {"kind": "hold", "control_points": 4}
+    _, seen = _run_collecting(problem, method, 7, 3, nominal_first=True, constant_corners=True, parameterization=hold)
+    assert [e.candidate.origin for e in seen[:5]] == ["nominal"] + ["constant-corner"] * 4
+    assert np.allclose(seen[0].candidate.w[0], 0.3) and np.allclose(seen[0].candidate.w[1], -0.6)
+    assert all(e.candidate.origin not in ("nominal", "constant-corner") for e in seen[5:])
+    _, alone = _run_collecting(problem, method, 2, 3, nominal_first=True, parameterization=hold)
+    assert alone[0].candidate.origin == "nominal" and alone[1].candidate.origin != "nominal"
+
+
+@pytest.mark.parametrize("method", ["ur", "sa", "cmaes", "sa+gd"])
 def test_constant_corners_come_first_then_the_sampler(linear, method):
     """``constant_corners = true``: the 4 constant signals at the corners of the (u1, u2) box, each once,
     in a seeded order, then the sampler's own samples."""

@@ -5,7 +5,8 @@ name     strategy
 ======== =====================================================================================
 ur       uniform random sampling of the parameterized inputs (``corners = q``: each value at a
          random bound of its range with probability q, Breach's corner samples at q = 1; every
-         sampler takes ``constant_corners = true``: the constant signals at the box's corners first)
+         sampler takes ``constant_corners = true``: the constant signals at the box's corners first,
+         and ``nominal_first = true``: the nominal input before them)
 sa       simulated annealing (S-TaLiRo's SA_Taliro: hit-and-run proposals, adaptive beta/step)
 cmaes    CMA-ES (``cma``) on the unit box of the parameters, with IPOP restarts
 nm       Nelder–Mead (``scipy.optimize.minimize``) with random restarts

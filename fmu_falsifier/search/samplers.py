@@ -37,32 +37,38 @@ def _finite(ev: Evaluation) -> bool:
     return not ev.failed and math.isfinite(ev.value)
 
 
-# -- constant corners first ---------------------------------------------------------------------------
+# -- the nominal and the constant corners first --------------------------------------------------------
 
 def _corners_first(cfg: Sampler, par: Parameterization, rng: np.random.Generator,
                    state: SamplerState) -> SamplerState:
-    """``state``, preceded by the constant corners of the box when ``cfg.constant_corners`` is set."""
-    if not getattr(cfg, "constant_corners", False):
-        return state
-    return _CornersFirstState(par.constant_corners(rng), par, state)
+    """``state``, preceded by the nominal input when ``cfg.nominal_first`` is set and by the constant
+    corners of the box when ``cfg.constant_corners`` is."""
+    prelude = [(par.nominal(), "nominal")] if getattr(cfg, "nominal_first", False) else []
+    if getattr(cfg, "constant_corners", False):
+        prelude += [(theta, "constant-corner") for theta in par.constant_corners(rng)]
+    return _PreludeState(prelude, par, state) if prelude else state
 
 
-class _CornersFirstState(SamplerState):
-    """Ask the constant corners (:meth:`Parameterization.constant_corners`) first, then the sampler.
+class _PreludeState(SamplerState):
+    """Ask the prelude's points first (the nominal, the constant corners), then the sampler.
 
-    Every sampler takes ``constant_corners = true``: inputs held at the bounds of their ranges for the
-    whole horizon, each combination once (at most 64), before its own samples. Their evaluations are
-    the run's like any other (its best, its stall count in a hybrid); the sampler itself is not told
-    about them, since CMA-ES can be told only the points it asked."""
+    Every sampler takes ``nominal_first = true``: the spec's nominal input (each input at its
+    ``nominal``, start values at theirs) once, before anything else: the operating point the user
+    declared, which a corner-first search would otherwise reach only by chance. And
+    ``constant_corners = true`` (:meth:`Parameterization.constant_corners`): inputs held at the bounds
+    of their ranges for the whole horizon, each combination once (at most 64). Their evaluations
+    are the run's like any other (its best, its stall count in a hybrid); the sampler itself is not
+    told about them, since CMA-ES can be told only the points it asked."""
 
-    def __init__(self, corners: list[np.ndarray], par: Parameterization, state: SamplerState) -> None:
-        self.corners, self.par, self.state = list(corners), par, state
+    def __init__(self, prelude: list[tuple[np.ndarray, str]], par: Parameterization, state: SamplerState) -> None:
+        self.prelude, self.par, self.state = list(prelude), par, state
         self.in_prelude = False
 
     def ask(self) -> Candidate:
-        self.in_prelude = bool(self.corners)
+        self.in_prelude = bool(self.prelude)
         if self.in_prelude:
-            return self.par.candidate(self.corners.pop(0), origin="constant-corner")
+            theta, origin = self.prelude.pop(0)
+            return self.par.candidate(theta, origin=origin)
         return self.state.ask()
 
     def tell(self, candidate: Candidate, evaluation: Evaluation) -> None:
@@ -88,6 +94,7 @@ class UniformRandom(Sampler):
     spread: float = 0.0
     alternate: bool = False
     constant_corners: bool = False
+    nominal_first: bool = False
     name = "ur"
 
     def __post_init__(self) -> None:
@@ -144,6 +151,7 @@ class SimulatedAnnealing(Sampler):
     adapt_every: int = 50
     restart_every: int | None = None
     constant_corners: bool = False
+    nominal_first: bool = False
     name = "sa"
 
     def __post_init__(self) -> None:
@@ -276,6 +284,7 @@ class CmaEs(Sampler):
     restart_patience: int | None = None
     options: dict[str, Any] = field(default_factory=dict)
     constant_corners: bool = False
+    nominal_first: bool = False
     name = "cmaes"
 
     def __post_init__(self) -> None:

@@ -305,7 +305,9 @@ class SparsePattern:
         cols = [c for _, c in coloring.scatter]
         bounds = np.cumsum([0] + [len(r) for r in rows])
         slices = [slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
-        return cls(np.concatenate(rows), np.concatenate(cols), coloring.pattern.shape, nx, slices, rows)
+        empty = np.zeros(0, int)   # no nonzero at all (a model without continuous states, outputs not fed through)
+        return cls(np.concatenate(rows) if rows else empty, np.concatenate(cols) if cols else empty,
+                   coloring.pattern.shape, nx, slices, rows)
 
     @classmethod
     def full(cls, nunk: int, nk: int, nx: int) -> SparsePattern:

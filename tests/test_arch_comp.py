@@ -82,7 +82,8 @@ def test_the_rows_file_lists_the_suite_with_the_issues_anchors():
     assert rows["AT6c/i1"].best_anchor.tool == "FalCAuN"         # 10/10 beats zlscheck's 32/50
     assert (rows["NNb/i1"].property_name, rows["SC/i1"].property_name) == ("(NN 0.005 0.04)", "SCa")
     # zlscheck's CC anchors, also on the model it measured them on (its Zelus port), under another system
-    assert rows["CC5/zelus_i2"].best_anchor.text() == "zlscheck 2020: 50/50, 2.02 (on this port; the issue gives no instance)"
+    assert rows["CC5/zelus_i2"].best_anchor.text() == ("zlscheck 2020: 50/50, 2.02 "
+                                                       "(on this port; the issue gives no instance)")
     assert {rows[f"CC{k}/zelus_i{i}"].system for k in range(1, 6) for i in (1, 2)} == {"CCzelus"}
     for r in rows.values():
         assert r.spec.name.endswith(f"_{r.instance}.toml"), r.name

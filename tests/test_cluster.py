@@ -240,3 +240,19 @@ def test_a_worker_with_another_version_is_refused(client_dir, tmp_path, monkeypa
     finally:
         cluster.stop()
     assert read_results(tmp_path / "out" / "results.jsonl") == []
+
+
+def test_warm_starts_travel_with_the_spec(client_dir, cluster, tmp_path, monkeypatch) -> None:
+    """A spec's ``[search] warm_start`` CSV is shipped with its text: workers in another folder read the
+    client's file (not theirs, which they do not have), simulate it first and stop there."""
+    monkeypatch.chdir(client_dir)
+    (client_dir / "specs" / "warm").mkdir(exist_ok=True)
+    (client_dir / "specs" / "warm" / "w1.csv").write_text("time,w\n0,1\n2,1\n")   # y(1.5) = 0.78 > 0.75
+    spec = SPEC.format(name="warm", formula="always[1.5,2] (y < 0.75)") + 'warm_start = "warm/w1.csv"\n'
+    (client_dir / "specs" / "warm.toml").write_text(spec)
+    warm_jobs = make_jobs(["specs/warm.toml"], ["ur"], runs=2, budget=Budget(max_simulations=40), base_seed=3)
+    result = run_campaign(warm_jobs, tmp_path / "out", dask_scheduler=cluster.address)
+    assert all(r["status"] == "ok" for r in result.rows), [r["error"] for r in result.rows]
+    assert [(r["falsified"], r["simulations"]) for r in result.rows] == [(True, 1), (True, 1)]
+    (cached,) = (cluster.folder / "fmu-cache" / "warm").glob("*/w1.csv")
+    assert cached.read_text() == "time,w\n0,1\n2,1\n"

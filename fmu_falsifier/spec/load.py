@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -83,23 +83,22 @@ def load_spec(path: str | Path, *, system: FmuSystem | None = None, opener: Any 
 
 
 def load_spec_text(text: str, path: str | Path, *, fmu_path: str | Path | None = None,
-                   system: FmuSystem | None = None, opener: Any = None) -> Spec:
+                   warm_start: Sequence[str | Path] | None = None, system: FmuSystem | None = None,
+                   opener: Any = None) -> Spec:
     """A spec from its TOML ``text``, as if read from ``path`` (which need not exist here).
 
-    ``fmu_path`` replaces the spec's ``fmu`` (resolved against ``path``'s folder) by a file
-    given directly: a campaign worker rebuilds a spec shipped from the client this way, with
-    the FMU pointing at its cached copy.
-    """
+    ``fmu_path`` replaces the spec's ``fmu`` and ``warm_start`` its ``[search] warm_start`` files (in order):
+    a campaign worker rebuilds a spec shipped from the client this way, with its cached copies of them."""
     path = Path(path)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise SpecError(str(path), [f"not valid TOML: {exc}"]) from None
-    return _validate(path, text, data, system, opener, fmu_path)
+    return _validate(path, text, data, system, opener, fmu_path, warm_start)
 
 
 def _validate(path: Path, text: str, data: dict[str, Any], system: Any, opener: Any = None,
-              fmu_override: str | Path | None = None) -> Spec:
+              fmu_override: str | Path | None = None, warm_override: Sequence[str | Path] | None = None) -> Spec:
     """Every section checked into one :class:`Checker`; the :class:`Spec`, or a SpecError listing all."""
     c = Checker(text)
     c.keys("", data, TOP_KEYS)
@@ -114,7 +113,7 @@ def _validate(path: Path, text: str, data: dict[str, Any], system: Any, opener: 
     robust = _flag(c, data, "robust")
     margin = _flag(c, data, "margin", True)
     confirm_below = _confirm_below(c, data)
-    warm = _warm_start(c, data, path)
+    warm = _warm_start(c, data, path, warm_override)
     inputs = _inputs(c, data, system, grid, horizon)
     fixed, searched = _start_values(c, data, system)
     if system is not None and not inputs and not searched:
@@ -459,16 +458,18 @@ def _confirm_below(c: Checker, data: dict[str, Any]) -> float:
     return float(v)
 
 
-def _warm_start(c: Checker, data: dict[str, Any], path: Path) -> tuple[Path, ...]:
+def _warm_start(c: Checker, data: dict[str, Any], path: Path,
+                override: Sequence[str | Path] | None = None) -> tuple[Path, ...]:
     """``[search] warm_start = "X.csv"`` (or a list): counterexample CSVs the run simulates first and
-    starts from (relative to the spec file)."""
+    starts from (relative to the spec file; ``override``: these files instead, one per entry)."""
     search = data.get("search")
     v = search.get("warm_start", []) if isinstance(search, dict) else []
     items = [v] if isinstance(v, str) else v
     if not isinstance(items, list) or not all(isinstance(x, str) for x in items):
         c.add("search", "warm_start", f"expected a CSV path or a list of them, found {type_name(v)}", v)
         return ()
-    found = tuple((path.parent / x).resolve() for x in items)
+    files = override if override is not None else [path.parent / x for x in items]   # zip below: one each
+    found = tuple(Path(f).resolve() for f in files)
     for x, f in zip(items, found, strict=True):
         if not f.is_file():
             c.add("search", "warm_start", f"no such file {f} (paths are relative to the spec file)", x)

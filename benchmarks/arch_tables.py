@@ -27,6 +27,7 @@ robustness, stop time, input``; a non-falsifying run has an empty input.
 from __future__ import annotations
 
 import csv
+import re
 import statistics
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
@@ -206,6 +207,11 @@ def matlab_matrix(path: Path) -> str:
     return "[" + "; ".join(rows) + "]"
 
 
+def validator_instance(row: SuiteRow) -> str:
+    """The ``instance`` column of a row: ``1`` for ``i1`` (the validator's numbers), another name as it is."""
+    return row.instance[1:] if re.fullmatch(r"i\d+", row.instance) else row.instance
+
+
 def write_validator_csv(path: Path, rows: Sequence[SuiteRow], results: Iterable[Mapping[str, Any]],
                         counterexamples: Mapping[tuple[str, int], Path], horizon_of: Any) -> Path:
     """One line per run, in the columns of :data:`VALIDATOR_COLUMNS` (all quoted, as FalCAuN writes them)."""
@@ -221,7 +227,7 @@ def write_validator_csv(path: Path, rows: Sequence[SuiteRow], results: Iterable[
                 falsified = bool(r.get("falsified"))
                 rob = r.get("confirmed_robustness") if falsified else r.get("robustness")
                 cex = counterexamples.get((row.name, int(r["seed"])))
-                w.writerow([row.system, row.property_name, row.instance.lstrip("i"), r.get("simulations"),
+                w.writerow([row.system, row.property_name, validator_instance(row), r.get("simulations"),
                             f"{float(r.get('wall_seconds') or 0.0):.3f}", "yes" if falsified else "no",
                             "" if rob is None else repr(float(rob)), f"{horizon_of(row):g}",
                             matlab_matrix(cex) if falsified and cex is not None else ""])

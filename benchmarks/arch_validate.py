@@ -111,8 +111,10 @@ def read_lines(path: Path) -> list[tuple[int, dict[str, str]]]:
 
 
 def find_row(rows: Sequence[SuiteRow], line: dict[str, str]) -> SuiteRow | None:
-    """Our row for a line's system, property and instance (instance 1 when the line names none)."""
-    instance = f"i{line.get('instance') or '1'}"
+    """Our row for a line's system, property and instance (instance 1 when the line names none; a number
+    ``N`` is our ``iN``, another name is taken as it is, as ``arch_tables.validator_instance`` writes it)."""
+    given = line.get("instance") or "1"
+    instance = f"i{given}" if given.isdigit() else given
     for r in rows:
         if r.system == line["system"] and r.property_name == line["property"] and r.instance == instance:
             return r
@@ -258,7 +260,8 @@ def markdown(entries: Sequence[dict[str, Any]]) -> str:
         rob = e.get("robustness")
         others = ", ".join(f"{s['solver']}: {s['robustness']:+.6g}" for s in e.get("settings", [])[1:])
         claimed_rob = "" if e.get("claimed_robustness") is None else f"{e['claimed_robustness']:+.6g}"
-        name = e.get("row") or f"{e['system']} {e['property']} i{e['instance']}"
+        inst = e["instance"]
+        name = e.get("row") or f"{e['system']} {e['property']} {'i' * inst.isdigit()}{inst}"
         plain = "" if e.get("fmpy") is None else f"{e['fmpy']:+.6g}"
         lines.append(f"| {e['line']} | {name} | "
                      f"{'yes' if e['claimed'] else 'no'} | {claimed_rob} | "

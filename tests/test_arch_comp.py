@@ -337,3 +337,20 @@ def test_runs_of_a_spec_edited_since_are_left_out_of_the_table(shipped_fmus, tmp
     again = script(*args)
     assert again.returncode == 0 and table_line(again.stdout, "SC/i1")[1] in {"0/1", "1/1"}
     assert "left out" not in script("--summarize", *args).stderr
+
+
+def test_the_validator_instance_column_round_trips_numbers_and_names():
+    """``i2`` is written ``2`` (the validator's numbers) and a row named otherwise (``zelus_i2``, zlscheck's
+    port) as its name; reading a line back finds the same row either way."""
+    import arch_tables
+    from arch_validate import find_row
+
+    rows = arch_suite.arch_rows()
+    by_name = {r.name: r for r in rows}
+    assert arch_tables.validator_instance(by_name["CC4/i2"]) == "2"
+    assert arch_tables.validator_instance(by_name["CC4/zelus_i2"]) == "zelus_i2"
+    for name in ("CC4/i2", "CC4/zelus_i2", "AT1/i1"):
+        row = by_name[name]
+        line = {"system": row.system, "property": row.property_name, "instance": arch_tables.validator_instance(row)}
+        assert find_row(rows, line) is row
+    assert find_row(rows, {"system": "CC", "property": "CC4", "instance": ""}) is by_name["CC4/i1"]

@@ -132,6 +132,10 @@ CASES: tuple[Case, ...] = (
          start={"y2": 16.0, "y3": 30.0, "y4": 42.0, "y5": 52.0},
          note="four follower charts whose guards are state events (start gaps 16, 14, 12, 10 m switch them "
          "within 5 s)"),
+    Case("ChasingCarsZelus", "throttle then brake", lambda t: {"u1": _window(t, 1.0, 0.2, 0.0, 2.0),
+                                                               "u2": _window(t, 1.0, 0.0, 2.0, 5.0)},
+         note="zlscheck's port of the same benchmark: a discrete-time model (a time event every 0.01 s, no "
+         "continuous states), so every solver gives the same trace"),
     Case("Dense1000", "u window", lambda t: {"u": _window(t, 1.0, -0.5, 0.05, 0.15)}, horizon=0.2,
          solvers=("rk4",), note="1,000 states, every derivative on every state: a short horizon and RK4 "
                                 "only (a CVode run, fmpy's or ours, takes ~12 s on its dense 1000 x 1000 "
